@@ -1,0 +1,328 @@
+"""Experiment configuration: pydantic v2 models, YAML files, ``--set`` overrides, clear errors.
+
+The component slots are discriminated unions over the ``kind`` names that plugins registered, so
+the schema is assembled after plugins load (:func:`experiment_model`).
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
+
+from modlearn.registry import Registry, did_you_mean
+
+RANDOM = "random"  #: the stage opponent meaning "a policy drawn at random for each trial"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Stage(_Strict):
+    """One stage of the learning schedule (paper section 4.1)."""
+
+    trials: int = Field(gt=0, description="number of trials in this stage")
+    opponent: str = Field(description=f"the opponent policy for every trial, or '{RANDOM}' (drawn per trial)")
+    choices: tuple[str, ...] | None = Field(
+        None, description=f"with '{RANDOM}': the policies to draw from (default: all of the environment's)"
+    )
+
+    @model_validator(mode="after")
+    def _choices_only_for_random(self) -> Stage:
+        if self.choices is not None and self.opponent != RANDOM:
+            raise ValueError(f"'choices' is only for opponent '{RANDOM}'")
+        return self
+
+
+class NewModuleConfig(_Strict):
+    """When and how a module is added (paper section 3.4)."""
+
+    enabled: bool = Field(True, description="false: never add modules (the monolithic baseline)")
+    feed_steps: int = Field(
+        60, ge=0, description="after a module is added, it alone acts and learns for this many steps"
+    )
+    min_visits: int = Field(
+        1,
+        ge=1,
+        description="a transition counts as evidence against a module only if the module has seen its "
+        "(s, a) at least this often; unseen pairs are state novelty, not a new opponent",
+    )
+
+
+class RunConfig(_Strict):
+    checkpoint_every: int = Field(50, gt=0, description="write a checkpoint every N trials")
+    max_steps_per_trial: int | None = Field(None, gt=0, description="override the environment's step limit")
+
+
+def _slot_union(registry: Registry, slot: str) -> Any:
+    models = [registry.config_model(slot, kind) for kind in registry.kinds(slot)]
+    if not models:
+        return Annotated[dict[str, Any], Field(description=f"no {slot} plugin is loaded")]
+    if len(models) == 1:
+        return models[0]
+    return Annotated[Union[tuple(models)], Field(discriminator="kind")]  # noqa: UP007
+
+
+def experiment_model(registry: Registry) -> type[BaseModel]:
+    """The ``ExperimentConfig`` model for the components in ``registry``."""
+    agent = create_model(
+        "AgentConfig",
+        __config__=ConfigDict(extra="forbid", frozen=True),
+        max_modules=(int, Field(8, ge=1, description="upper bound on the number of modules")),
+        new_module=(NewModuleConfig, NewModuleConfig()),
+        predictor=(_slot_union(registry, "predictor"), ...),
+        planner=(_slot_union(registry, "planner"), ...),
+        gate=(_slot_union(registry, "gate"), ...),
+    )
+    return create_model(
+        "ExperimentConfig",
+        __config__=ConfigDict(extra="forbid", frozen=True),
+        name=(str, Field("experiment", description="a label for the run")),
+        seed=(int, Field(0, ge=0, description="seed of everything random in the run")),
+        output_dir=(str, Field("runs", description="run directories are created below it")),
+        environment=(_slot_union(registry, "environment"), ...),
+        agent=(agent, ...),
+        schedule=(list[Stage], Field(min_length=1, description="the learning schedule's stages, in order")),
+        run=(RunConfig, RunConfig()),
+    )
+
+
+class ConfigError(ValueError):
+    """A config is wrong; ``str()`` is the message for the user (file, line, dotted path, what
+    was expected)."""
+
+
+# --- loading ---------------------------------------------------------------------------------
+
+
+def _node_line(root: yaml.Node | None, loc: tuple[Any, ...]) -> int | None:
+    """1-based line of the deepest YAML node along ``loc``."""
+    node, line = root, None
+    for key in loc:
+        if node is None:
+            break
+        line = node.start_mark.line + 1
+        if isinstance(node, yaml.MappingNode):
+            nxt = None
+            for k, v in node.value:
+                if k.value == str(key):
+                    nxt, line = v, k.start_mark.line + 1
+                    break
+            node = nxt
+        elif isinstance(node, yaml.SequenceNode) and isinstance(key, int) and key < len(node.value):
+            node = node.value[key]
+        # else: a discriminator tag in loc, not a YAML key; stay on this node
+    if node is not None:
+        line = node.start_mark.line + 1
+    return line
+
+
+def _model_at(model: Any, loc: tuple[Any, ...]) -> Any:
+    """The pydantic model class that holds the last key of ``loc``, if it can be found."""
+    import typing
+
+    current = model
+    for key in loc[:-1]:
+        if isinstance(key, int):
+            continue
+        fields = getattr(current, "model_fields", None)
+        if fields is None:
+            return None
+        if key not in fields:  # a discriminator tag: pick that member of the union
+            continue
+        ann = fields[key].annotation
+        candidates = [ann]
+        while candidates:
+            t = candidates.pop()
+            origin = typing.get_origin(t)
+            if origin is Annotated:
+                candidates.append(typing.get_args(t)[0])
+            elif origin in (Union, list, tuple) or str(origin) == "types.UnionType":
+                candidates.extend(typing.get_args(t))
+            elif isinstance(t, type) and issubclass(t, BaseModel):
+                current = t
+                break
+        else:
+            return None
+    return current
+
+
+def _tag_members(model: Any, loc: tuple[Any, ...], tag: str) -> Any:
+    """For a discriminated-union error at ``loc``, the member model whose kind is ``tag``."""
+    import typing
+
+    holder = _model_at(model, loc + ("_",))
+    if holder is None:
+        return None
+    key = [k for k in loc if isinstance(k, str) and k in getattr(holder, "model_fields", {})]
+    if not key:
+        return None
+    ann = holder.model_fields[key[-1]].annotation
+    stack = [ann]
+    while stack:
+        t = stack.pop()
+        if typing.get_origin(t) in (Annotated, Union):
+            stack.extend(typing.get_args(t))
+        elif isinstance(t, type) and issubclass(t, BaseModel):
+            kind = t.model_fields.get("kind")
+            if kind is not None and kind.default == tag:
+                return t
+    return None
+
+
+def _describe(err: dict[str, Any], model: Any, data: Any) -> str:
+    loc = tuple(err["loc"])
+    etype = err["type"]
+    if etype == "extra_forbidden":
+        holder = _model_at(model, loc)
+        if holder is None and len(loc) >= 2:
+            holder = _tag_members(model, loc[:-2], str(loc[-2]))
+        valid = sorted(holder.model_fields) if holder is not None else []
+        return (
+            f"unknown key '{loc[-1]}'; valid keys: {', '.join(valid)}." + did_you_mean(str(loc[-1]), valid)
+            if valid
+            else f"unknown key '{loc[-1]}'"
+        )
+    if etype == "union_tag_invalid":
+        ctx = err.get("ctx", {})
+        names = [t.strip().strip("'") for t in str(ctx.get("expected_tags", "")).split(",") if t.strip()]
+        tag = str(ctx.get("tag", ""))
+        return f"unknown kind '{tag}'; registered: {', '.join(names)}." + did_you_mean(tag, names)
+    if etype == "union_tag_not_found":
+        return "missing 'kind' (which implementation to use)"
+    if etype == "missing":
+        return "required, but missing"
+    given = err.get("input")
+    shown = repr(given) if not isinstance(given, dict | list) else type(given).__name__
+    return f"{err['msg']} (got {shown})"
+
+
+def _format_errors(exc: ValidationError, model: Any, data: Any, source: str, root: yaml.Node | None) -> str:
+    lines = [f"{source}: invalid config ({exc.error_count()} problem{'s' * (exc.error_count() > 1)})"]
+    for err in exc.errors():
+        loc = tuple(err["loc"])
+        # drop discriminator tags from the user-visible path
+        shown = []
+        node_loc = []
+        d = data
+        for key in loc:
+            if isinstance(d, dict) and key in d:
+                shown.append(str(key))
+                node_loc.append(key)
+                d = d[key]
+            elif isinstance(d, list) and isinstance(key, int) and key < len(d):
+                shown.append(str(key))
+                node_loc.append(key)
+                d = d[key]
+            elif isinstance(d, dict) and d.get("kind") == key:
+                continue
+            else:
+                shown.append(str(key))
+        path = ".".join(shown) or "(top level)"
+        line = _node_line(root, tuple(node_loc)) if root is not None else None
+        where = f"line {line}, " if line else ""
+        lines.append(f"  {where}{path}: {_describe(err, model, data)}")
+    return "\n".join(lines)
+
+
+def apply_override(data: dict[str, Any], assignment: str) -> dict[str, Any]:
+    """Return a copy of ``data`` with ``"a.b.c=value"`` applied (value parsed as YAML)."""
+    if "=" not in assignment:
+        raise ConfigError(f"--set {assignment}: expected KEY=VALUE with a dotted KEY, e.g. agent.gate.window=20")
+    key, raw = assignment.split("=", 1)
+    parts = [p for p in key.strip().split(".")]
+    if not all(parts):
+        raise ConfigError(f"--set {assignment}: empty part in the dotted key '{key}'")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"--set {assignment}: the value is not valid YAML ({exc})") from None
+    out = copy.deepcopy(data)
+    node: Any = out
+    for i, part in enumerate(parts[:-1]):
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise ConfigError(f"--set {assignment}: '{'.'.join(parts[: i + 1])}' is not an index of the list")
+            node = node[int(part)]
+        else:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict | list):
+                raise ConfigError(f"--set {assignment}: '{'.'.join(parts[: i + 1])}' is a value, not a section")
+    last = parts[-1]
+    if isinstance(node, list):
+        if not last.isdigit() or int(last) >= len(node):
+            raise ConfigError(f"--set {assignment}: '{key}' is not an index of the list")
+        node[int(last)] = value
+    else:
+        node[last] = value
+    return out
+
+
+def read_yaml(path: str | Path) -> tuple[Any, yaml.Node | None]:
+    """Parse a YAML file safely; return ``(data, node tree for line numbers)``."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read ({exc})") from None
+    try:
+        data = yaml.safe_load(text)
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ConfigError(f"{p}: YAML syntax error at {where}{problem}") from None
+    return data, root
+
+
+def validate_config(
+    data: Any,
+    registry: Registry,
+    *,
+    source: str = "<config>",
+    root: yaml.Node | None = None,
+) -> BaseModel:
+    """Validate a config mapping; raise :class:`ConfigError` with every problem listed."""
+    model = experiment_model(registry)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: the top level must be a mapping of keys, got {type(data).__name__}")
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(_format_errors(exc, model, data, source, root)) from None
+
+
+def load_config(
+    path: str | Path, registry: Registry, overrides: list[str] | tuple[str, ...] = ()
+) -> BaseModel:
+    """Read, override and validate an experiment config file."""
+    data, root = read_yaml(path)
+    for assignment in overrides:
+        data = apply_override(data if isinstance(data, dict) else {}, assignment)
+    return validate_config(data, registry, source=str(path), root=root if not overrides else root)
+
+
+def config_schema(registry: Registry) -> dict[str, Any]:
+    return experiment_model(registry).model_json_schema()
+
+
+__all__ = [
+    "RANDOM",
+    "Stage",
+    "NewModuleConfig",
+    "RunConfig",
+    "ConfigError",
+    "experiment_model",
+    "validate_config",
+    "load_config",
+    "read_yaml",
+    "apply_override",
+    "config_schema",
+]
