@@ -192,17 +192,23 @@ def _describe(err: dict[str, Any], model: Any, data: Any) -> str:
         names = [t.strip().strip("'") for t in str(ctx.get("expected_tags", "")).split(",") if t.strip()]
         tag = str(ctx.get("tag", ""))
         return f"unknown kind '{tag}'; registered: {', '.join(names)}." + did_you_mean(tag, names)
+    if etype == "literal_error" and loc and loc[-1] == "kind":
+        names = [t.strip().strip("'") for t in str(err.get("ctx", {}).get("expected", "")).split(" or ")]
+        tag = str(err.get("input"))
+        return f"unknown kind '{tag}'; registered: {', '.join(names)}." + did_you_mean(tag, names)
     if etype == "union_tag_not_found":
         return "missing 'kind' (which implementation to use)"
     if etype == "missing":
         return "required, but missing"
     given = err.get("input")
-    shown = repr(given) if not isinstance(given, dict | list) else type(given).__name__
-    return f"{err['msg']} (got {shown})"
+    if isinstance(given, dict | list):
+        return err["msg"]
+    return f"{err['msg']} (got {given!r})"
 
 
 def _format_errors(exc: ValidationError, model: Any, data: Any, source: str, root: yaml.Node | None) -> str:
     lines = [f"{source}: invalid config ({exc.error_count()} problem{'s' * (exc.error_count() > 1)})"]
+    found = []
     for err in exc.errors():
         loc = tuple(err["loc"])
         # drop discriminator tags from the user-visible path
@@ -225,7 +231,8 @@ def _format_errors(exc: ValidationError, model: Any, data: Any, source: str, roo
         path = ".".join(shown) or "(top level)"
         line = _node_line(root, tuple(node_loc)) if root is not None else None
         where = f"line {line}, " if line else ""
-        lines.append(f"  {where}{path}: {_describe(err, model, data)}")
+        found.append((line or 0, f"  {where}{path}: {_describe(err, model, data)}"))
+    lines.extend(text for _, text in sorted(found, key=lambda x: x[0]))
     return "\n".join(lines)
 
 

@@ -74,7 +74,7 @@ def check_environment(make: Callable[[], Environment], *, max_steps: int = 5000,
     rng = np.random.default_rng(seed)
     actions = [int(a) for a in rng.integers(0, env.n_actions, size=max_steps)]
     first = _run_trial(env, seed, actions, env.opponent_policies[0])
-    last_info_ids = set()
+    infos: list[dict] = []
     env.reset(seed=seed)
     for _ in range(3):
         result = env.step(actions[0])
@@ -85,9 +85,9 @@ def check_environment(make: Callable[[], Environment], *, max_steps: int = 5000,
             raise _fail(env, f"step() state {s} out of range")
         if not isinstance(r, float | int | np.floating) or not np.isfinite(r):
             raise _fail(env, f"step() reward {r!r} is not a finite number")
-        if id(info) in last_info_ids:
+        if any(info is old for old in infos):
             raise _fail(env, "step() must return a fresh info dict each call")
-        last_info_ids.add(id(info))
+        infos.append(info)
         if term or trunc:
             break
     end = first[-1]

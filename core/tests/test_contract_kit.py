@@ -1,0 +1,63 @@
+import numpy as np
+import pytest
+from toys import ToyEnv, ToyPlanner, ToyPredictor
+
+from modlearn.gates import OracleGate, PaperGate
+from modlearn.interfaces import GateInput
+from modlearn.testing import check_environment, check_gate, check_planner, check_predictor
+
+
+def test_toys_pass_the_kit():
+    check_environment(lambda: ToyEnv())
+    check_predictor(lambda: ToyPredictor(n_states=40, n_actions=3))
+    check_planner(lambda: ToyPlanner(n_states=6, n_actions=2, seed=0))
+
+
+def test_paper_gate_passes_the_kit():
+    check_gate(lambda: PaperGate(PaperGate.Config(window=10)))
+
+
+def test_kit_catches_a_broken_predictor():
+    class Overconfident(ToyPredictor):
+        def prob(self, state, action, next_state):
+            return np.ones(len(state))
+
+    with pytest.raises(AssertionError, match="never-seen successor"):
+        check_predictor(lambda: Overconfident(n_states=40, n_actions=3))
+
+
+def test_kit_catches_a_wrong_planner():
+    class Myopic(ToyPlanner):
+        def plan(self, model):
+            self.q[:] = 0
+
+    with pytest.raises(AssertionError, match="eq. 3"):
+        check_planner(lambda: Myopic(n_states=6, n_actions=2))
+
+
+def test_paper_gate_equation():
+    gate = PaperGate(PaperGate.Config(window=3, lam=2.0))
+    gate.add_module()
+    gate.add_module()
+    gate.begin_trial()
+    seq = [(0.5, 0.1), (0.2, 0.3), (0.1, 0.4), (0.0, 0.9)]
+    for p in seq:
+        d = gate.step(GateInput(prob=np.array(p), visits=np.array([9, 9])))
+    # g_i = prod over the last T=3 steps of exp(lambda p_i)
+    expected = np.log([np.prod(np.exp(2.0 * np.array([s[i] for s in seq[-3:]]))) for i in range(2)])
+    assert np.allclose(d.signal, expected)
+    assert d.selected == 1
+
+
+def test_oracle_gate_maps_policies_and_requests_modules():
+    gate = OracleGate()
+    gate.add_module()
+    d = gate.step(GateInput(np.array([0.1]), np.array([1]), opponent_policy="block_right"))
+    assert d.selected == 0 and not d.all_bad
+    d = gate.step(GateInput(np.array([0.1]), np.array([1]), opponent_policy="block_left"))
+    assert d.all_bad
+    gate.add_module()
+    d = gate.step(GateInput(np.array([0.1, 0.1]), np.array([1, 1]), opponent_policy="block_left"))
+    assert d.selected == 1 and not d.all_bad
+    with pytest.raises(ValueError, match="opponent policy"):
+        gate.step(GateInput(np.array([0.1, 0.1]), np.array([1, 1])))

@@ -1,0 +1,24 @@
+# The paper's experiment: multi-module learner with the learning schedule (section 4.1).
+name: multi_sched
+seed: 0
+output_dir: runs
+environment:
+  kind: pymunk_passing
+agent:
+  max_modules: 8
+  new_module:
+    enabled: true
+    feed_steps: 60
+  predictor:
+    kind: counts
+  planner:
+    kind: dp
+    gamma: 0.9
+  gate:
+    kind: paper
+    window: 10
+    lam: 1.0
+schedule:
+  - {trials: 250, opponent: block_right}
+  - {trials: 250, opponent: block_left}
+  - {trials: 500, opponent: random}
