@@ -1,0 +1,204 @@
+"""The multi-module learner (paper section 3, Fig. 1).
+
+A module is a predictor (forward model) and a planner. At each step every module scores the
+transition just observed, the gate selects one module, the transition is stored for that module,
+and the selected module's policy acts. When the gate says every module predicts badly, a module is
+added and fed the sensory-motor data for a while (section 3.4). Models are updated and re-planned
+at the end of each trial.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from modlearn.interfaces import Gate, GateInput, Planner, Predictor
+from modlearn.registry import Registry
+
+CHECKPOINT_VERSION = 1
+
+
+@dataclass
+class Module:
+    """One predictor + planner pair and the transitions it was given in the current trial."""
+
+    predictor: Predictor
+    planner: Planner
+    pending: list[tuple[int, int, int, float, bool]] = field(default_factory=list)
+    steps_selected: int = 0
+
+    def flush(self) -> bool:
+        """Store the pending transitions in the model and re-plan (eq. 1-3); True if any."""
+        if not self.pending:
+            return False
+        s, a, s2, r, t = (np.array(col) for col in zip(*self.pending, strict=True))
+        self.predictor.update(s.astype(np.int64), a.astype(np.int64), s2.astype(np.int64), r.astype(float), t.astype(bool))
+        self.pending.clear()
+        self.planner.plan(self.predictor.planning_model())
+        return True
+
+
+@dataclass(frozen=True)
+class StepResult:
+    selected: int
+    added_module: bool
+    all_bad: bool
+
+
+def derive_seed(*parts: int) -> int:
+    """A 63-bit seed from integers (stable across runs and platforms)."""
+    return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(2, np.uint64)[0] >> np.uint64(1))
+
+
+class ModularAgent:
+    """The learning agent: a list of modules and a gate.
+
+    ``cfg`` is the validated ``agent`` section of an experiment config.
+    """
+
+    def __init__(self, cfg: Any, registry: Registry, *, n_states: int, n_actions: int, seed: int) -> None:
+        self.cfg = cfg
+        self.registry = registry
+        self.n_states, self.n_actions, self.seed = n_states, n_actions, seed
+        self.gate: Gate = registry.build(cfg.gate, "gate", seed=seed)
+        self.modules: list[Module] = []
+        self.active = 0
+        self.feed_left = 0  # steps the newest module still acts and learns alone
+        self.learning = True
+        self._window: deque[tuple[int, int]] = deque(maxlen=int(getattr(cfg.gate, "window", 10)))
+        self._trial = 0
+        self.add_module()
+
+    # --- modules -----------------------------------------------------------------------------
+
+    def _build_module(self, index: int) -> Module:
+        ctx = {"n_states": self.n_states, "n_actions": self.n_actions}
+        predictor = self.registry.build(self.cfg.predictor, "predictor", seed=derive_seed(self.seed, index, 1), **ctx)
+        planner = self.registry.build(self.cfg.planner, "planner", seed=derive_seed(self.seed, index, 2), **ctx)
+        return Module(predictor, planner)
+
+    def add_module(self) -> int:
+        self.modules.append(self._build_module(len(self.modules)))
+        self.gate.add_module()
+        return len(self.modules) - 1
+
+    @property
+    def n_modules(self) -> int:
+        return len(self.modules)
+
+    # --- the step loop -----------------------------------------------------------------------
+
+    def begin_trial(self, trial: int) -> None:
+        """A trial starts; restart each planner's generator from (seed, trial, module) when the
+        planner supports it, so a resumed run acts exactly like an uninterrupted one."""
+        self._trial = trial
+        self.gate.begin_trial()
+        self._window.clear()
+        for i, m in enumerate(self.modules):
+            self._reseed(m.planner, derive_seed(self.seed, trial, i, 3))
+        self.active = self.n_modules - 1 if self.feed_left > 0 else self.gate.current()
+
+    @staticmethod
+    def _reseed(planner: Planner, seed: int) -> None:
+        reseed = getattr(planner, "reseed", None)
+        if callable(reseed):
+            reseed(seed)
+
+    def act(self, state: int, *, explore: bool = True) -> int:
+        """The selected module's action for ``state``."""
+        return self.modules[self.active].planner.act(int(state), explore=explore and self.learning)
+
+    def observe(
+        self, state: int, action: int, next_state: int, reward: float, terminal: bool, opponent: str | None = None
+    ) -> StepResult:
+        """Score the transition under every module, let the gate choose, store the experience."""
+        s, a, s2 = np.array([state]), np.array([action]), np.array([next_state])
+        probs = np.array([float(m.predictor.prob(s, a, s2)[0]) for m in self.modules])
+        visits = np.array([float(m.predictor.visits(s, a)[0]) for m in self.modules])
+        decision = self.gate.step(GateInput(prob=probs, visits=visits, opponent_policy=opponent))
+        added = False
+        if self.feed_left > 0:
+            selected = self.n_modules - 1
+            self.feed_left -= 1
+        else:
+            selected = decision.selected
+            nm = self.cfg.new_module
+            if decision.all_bad and self.learning and nm.enabled and self.n_modules < self.cfg.max_modules:
+                selected = self.add_module()
+                self.feed_left = nm.feed_steps
+                added = True
+                self._hand_over_window(selected)
+        if self.learning:
+            self.modules[selected].pending.append((int(state), int(action), int(next_state), float(reward), bool(terminal)))
+        self._window.append((selected, len(self.modules[selected].pending) - 1))
+        self.modules[selected].steps_selected += 1
+        self.active = selected
+        return StepResult(selected, added, decision.all_bad)
+
+    def _hand_over_window(self, new: int) -> None:
+        """The transitions that showed every module was wrong go to the new module (section 3.4)."""
+        if not self.learning:
+            return
+        moved: dict[int, list[int]] = {}
+        for owner, idx in self._window:
+            if owner != new and idx >= 0:
+                moved.setdefault(owner, []).append(idx)
+        for owner, idxs in moved.items():
+            pend = self.modules[owner].pending
+            for idx in sorted(set(idxs), reverse=True):
+                if idx < len(pend):
+                    self.modules[new].pending.insert(0, pend.pop(idx))
+        self._window.clear()
+
+    def end_trial(self) -> list[int]:
+        """Update each module that got experience and re-plan; return their indices."""
+        return [i for i, m in enumerate(self.modules) if m.flush()]
+
+    # --- checkpoints -------------------------------------------------------------------------
+
+    def save(self, folder: Path) -> None:
+        """Write the agent into ``folder`` (which must exist and be empty)."""
+        for i, m in enumerate(self.modules):
+            if m.pending:
+                raise RuntimeError("save() between trials only: module has pending transitions")
+            m.predictor.save(folder / f"module{i}.predictor")
+        state = {
+            "version": CHECKPOINT_VERSION,
+            "n_modules": self.n_modules,
+            "feed_left": self.feed_left,
+            "active": self.active,
+            "steps_selected": [m.steps_selected for m in self.modules],
+            "gate": self.gate.state_dict(),
+            "predictor_kind": self.cfg.predictor.kind,
+        }
+        (folder / "agent.json").write_text(json.dumps(state, indent=1))
+
+    def load(self, folder: Path) -> None:
+        """Restore what :meth:`save` wrote (the agent must be built from the same config)."""
+        path = folder / "agent.json"
+        try:
+            state = json.loads(path.read_text())
+            version = state["version"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"{path}: not a modlearn agent checkpoint ({exc})") from None
+        if version != CHECKPOINT_VERSION:
+            raise ValueError(f"{path}: checkpoint version {version}, this modlearn reads {CHECKPOINT_VERSION}")
+        if state.get("predictor_kind") != self.cfg.predictor.kind:
+            raise ValueError(f"{path}: checkpoint has predictor '{state.get('predictor_kind')}', config says "
+                             f"'{self.cfg.predictor.kind}'")  # fmt: skip
+        pred_cls = type(self.modules[0].predictor)
+        while self.n_modules < state["n_modules"]:
+            self.add_module()
+        for i, m in enumerate(self.modules):
+            m.predictor = pred_cls.load(folder / f"module{i}.predictor")
+            m.steps_selected = int(state["steps_selected"][i])
+            if m.predictor.n_transitions:
+                m.planner.plan(m.predictor.planning_model())
+        self.feed_left = int(state["feed_left"])
+        self.active = int(state["active"])
+        self.gate.load_state_dict(state["gate"])
