@@ -1,5 +1,4 @@
 import pytest
-
 from modlearn.config import ConfigError, apply_override, load_config, validate_config
 
 GOOD = """\

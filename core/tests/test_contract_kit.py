@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
-from toys import ToyEnv, ToyPlanner, ToyPredictor
-
 from modlearn.gates import OracleGate, PaperGate
 from modlearn.interfaces import GateInput
 from modlearn.testing import check_environment, check_gate, check_planner, check_predictor
+from toys import ToyEnv, ToyPlanner, ToyPredictor
 
 
 def test_toys_pass_the_kit():

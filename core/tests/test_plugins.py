@@ -4,7 +4,6 @@ import subprocess
 import sys
 
 from conftest import make_fake_distribution
-
 from modlearn import hookimpl
 from modlearn.plugins import load_plugins
 
@@ -76,7 +75,7 @@ def modlearn_register_commands(app):
 def test_plugins_command_does_not_import_heavy_libraries():
     code = (
         "import sys; from modlearn.plugins import load_plugins; load_plugins();"
-        "heavy=[m for m in ('torch','pymunk','can','numba','pymavlink','gymnasium') if m in sys.modules];"
+        "heavy=[m for m in ('torch','pymunk','can','numba','pymavlink','matplotlib') if m in sys.modules];"
         "print(','.join(heavy))"
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

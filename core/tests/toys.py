@@ -6,9 +6,8 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-from pydantic import Field
-
 from modlearn import ComponentConfig, Environment, Outcome, Planner, PlanningModel, Predictor, hookimpl
+from pydantic import Field
 
 
 class ToyEnvConfig(ComponentConfig):
@@ -157,6 +156,9 @@ class ToyPlanner(Planner):
                 break
             self.q = new
 
+    def reseed(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
     def q_values(self, state: int):
         return self.q[state].copy()
 
@@ -168,9 +170,8 @@ class ToyPlanner(Planner):
         return int(self.rng.choice(best))
 
 
-class ToyPlugin:
-    @hookimpl
-    def modlearn_register_components(self, registry) -> None:
-        registry.add(ToyEnv)
-        registry.add(ToyPredictor)
-        registry.add(ToyPlanner)
+@hookimpl
+def modlearn_register_components(registry) -> None:
+    registry.add(ToyEnv)
+    registry.add(ToyPredictor)
+    registry.add(ToyPlanner)

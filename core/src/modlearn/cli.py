@@ -109,6 +109,8 @@ _commands_added = False
 def main() -> None:
     global _commands_added
     if not _commands_added:
+        from modlearn import commands  # noqa: F401  (train, eval, plot, experiment)
+
         _add_plugin_commands()
         _commands_added = True
     try:

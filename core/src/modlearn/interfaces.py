@@ -232,6 +232,12 @@ class Planner(Component, ABC):
         """The action to take: greedy on Q (ties broken by the seeded generator), with the
         planner's exploration when ``explore``."""
 
+    def reseed(self, seed: int) -> None:
+        """Restart the generator behind exploration and tie-breaking from ``seed``. The learner
+        calls it at each trial start so that a resumed run acts exactly like an uninterrupted
+        one; a planner without it still works, but resumed runs then diverge."""
+        raise NotImplementedError
+
     def save(self, path: Path) -> None:
         """Write the planner's state (values) to ``path``; optional, since it can re-plan."""
         raise NotImplementedError

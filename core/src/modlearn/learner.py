@@ -105,9 +105,10 @@ class ModularAgent:
 
     @staticmethod
     def _reseed(planner: Planner, seed: int) -> None:
-        reseed = getattr(planner, "reseed", None)
-        if callable(reseed):
-            reseed(seed)
+        try:
+            planner.reseed(seed)
+        except NotImplementedError:
+            pass
 
     def act(self, state: int, *, explore: bool = True) -> int:
         """The selected module's action for ``state``."""

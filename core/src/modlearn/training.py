@@ -332,3 +332,34 @@ def train(
         summary = {"status": status, "trials_done": done, "modules": agent.n_modules}
         plugins.call_each("modlearn_run_finished", run_dir=str(run_dir), summary=summary)
     return run
+
+
+def evaluate(run_dir: Path, *, trials: int = 50, plugins: Plugins | None = None, seed: int = 10_000) -> dict[str, Any]:
+    """Greedy policy of a run's checkpoint (gate included, no learning) against each opponent
+    policy; success with a 95% Wilson interval."""
+    from modlearn.analysis import wilson_interval
+
+    plugins = plugins or get_plugins()
+    cfg = load_run_config(run_dir, plugins)
+    env, agent, _ = build(cfg, plugins)
+    done = read_checkpoint(run_dir, agent)
+    agent.learning = False
+    agent.feed_left = 0
+    results = {}
+    for policy in env.opponent_policies:
+        wins = 0
+        for t in range(trials):
+            state, _info = env.reset(seed=derive_seed(seed, t), options={"opponent_policy": policy})
+            agent.begin_trial(seed + t)
+            while True:
+                action = agent.act(state, explore=False)
+                nxt, reward, term, trunc, info = env.step(action)
+                agent.observe(state, action, nxt, reward, term, policy)
+                state = nxt
+                if term or trunc:
+                    break
+            wins += Outcome(info["outcome"]).is_success
+        lo, hi = wilson_interval(wins, trials)
+        results[policy] = {"trials": trials, "success": wins / trials, "ci95": [lo, hi]}
+    env.close()
+    return {"run_dir": str(run_dir), "trials_trained": done, "modules": agent.n_modules, "policies": results}

@@ -1,0 +1,132 @@
+"""Metrics of a run beyond success: stage success with confidence intervals, module selection
+accuracy against the true opponent, switch latency, false switches, new-module delay."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a binomial proportion."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def mean_ci95(values: list[float]) -> tuple[float, float]:
+    """95% interval of the mean of per-seed values (t-distribution; a point for one seed)."""
+    x = np.asarray(values, dtype=float)
+    if len(x) < 2:
+        m = float(x.mean()) if len(x) else float("nan")
+        return (m, m)
+    from math import sqrt
+
+    t = {2: 12.71, 3: 4.30, 4: 3.18, 5: 2.78, 6: 2.57, 7: 2.45, 8: 2.36, 9: 2.31, 10: 2.26}.get(len(x), 2.0)
+    half = t * x.std(ddof=1) / sqrt(len(x))
+    return (float(x.mean() - half), float(x.mean() + half))
+
+
+def expand(selected: list[list[int]]) -> list[int]:
+    """Run-length [[module, n], ...] back to one module per step."""
+    return [m for m, n in selected for _ in range(n)]
+
+
+def stage_ranges(records: list[dict[str, Any]]) -> list[tuple[int, int]]:
+    """(first, last) trial of each stage present in the records."""
+    out: dict[int, list[int]] = {}
+    for r in records:
+        out.setdefault(int(r["stage"]), []).append(int(r["trial"]))
+    return [(min(v), max(v)) for _, v in sorted(out.items())]
+
+
+def module_assignment(records: list[dict[str, Any]], skip_steps: int = 0) -> dict[int, str]:
+    """Map each module to the opponent policy it was selected under most often."""
+    votes: dict[int, Counter] = {}
+    for r in records:
+        for m in expand(r["selected"])[skip_steps:]:
+            votes.setdefault(m, Counter())[r["opponent"]] += 1
+    return {m: c.most_common(1)[0][0] for m, c in votes.items()}
+
+
+def selection_accuracy(records: list[dict[str, Any]], skip_steps: int, mapping: dict[int, str]) -> float | None:
+    """Fraction of steps (after the first ``skip_steps`` of each trial) whose module maps to the
+    true opponent."""
+    hit = total = 0
+    for r in records:
+        for m in expand(r["selected"])[skip_steps:]:
+            total += 1
+            hit += mapping.get(m) == r["opponent"]
+    return hit / total if total else None
+
+
+def switch_latencies(records: list[dict[str, Any]], mapping: dict[int, str]) -> list[int]:
+    """After each trial whose opponent differs from the previous trial's: the steps until the
+    selection first maps to the new opponent (trials where it never does count their length)."""
+    out = []
+    for prev, r in zip(records, records[1:], strict=False):
+        if r["opponent"] == prev["opponent"]:
+            continue
+        steps = expand(r["selected"])
+        hit = next((i for i, m in enumerate(steps) if mapping.get(m) == r["opponent"]), len(steps))
+        out.append(hit)
+    return out
+
+
+def false_switches(records: list[dict[str, Any]], mapping: dict[int, str]) -> tuple[int, int]:
+    """(switches within a trial to a module that does not map to the true opponent, steps)."""
+    count = steps_total = 0
+    for r in records:
+        steps = expand(r["selected"])
+        steps_total += len(steps)
+        for a, b in zip(steps, steps[1:], strict=False):
+            if a != b and mapping.get(b) != r["opponent"]:
+                count += 1
+    return count, steps_total
+
+
+def summarize_run(records: list[dict[str, Any]], *, window: int = 10) -> dict[str, Any]:
+    """Per-run figures used by ``modlearn experiment`` and ``modlearn eval``."""
+    stages = []
+    for first, last in stage_ranges(records):
+        rs = [r for r in records if first <= r["trial"] <= last]
+        k = sum(r["success"] for r in rs)
+        stages.append({"trials": [first, last], "success": k / len(rs), "n": len(rs)})
+    last_stage = [r for r in records if r["stage"] == records[-1]["stage"]] if records else []
+    mapping = module_assignment(last_stage, window)
+    added = [r["trial"] for r in records if r["added_module_at_step"]]
+    delay = None
+    ranges = stage_ranges(records)
+    if len(ranges) > 1:
+        later = [t for t in added if t >= ranges[1][0]]
+        delay = (later[0] - ranges[1][0]) if later else None
+    fs, steps = false_switches(last_stage, mapping)
+    lat = switch_latencies(last_stage, mapping)
+    return {
+        "stages": stages,
+        "final_modules": records[-1]["modules"] if records else 0,
+        "modules_added_at_trials": added,
+        "new_module_delay_trials": delay,
+        "last_stage_selection_accuracy": selection_accuracy(last_stage, window, mapping),
+        "switch_latency_steps_median": float(np.median(lat)) if lat else None,
+        "false_switches_per_1e4_steps": 1e4 * fs / steps if steps else None,
+        "module_assignment": {str(k): v for k, v in mapping.items()},
+    }
+
+
+def success_curve(records: list[dict[str, Any]], window: int = 50) -> np.ndarray:
+    """Success rate over the last ``window`` trials (paper Fig. 7's measure), per trial."""
+    x = np.array([float(r["success"]) for r in records])
+    if not len(x):
+        return x
+    c = np.cumsum(np.insert(x, 0, 0.0))
+    idx = np.arange(1, len(x) + 1)
+    lo = np.maximum(0, idx - window)
+    return (c[idx] - c[lo]) / (idx - lo)

@@ -1,0 +1,161 @@
+"""The ``train``, ``eval``, ``plot`` and ``experiment`` commands."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from modlearn.cli import SetOption, app, fail, load_or_exit, out
+from modlearn.config import ConfigError, apply_override, read_yaml, validate_config
+from modlearn.plugins import get_plugins
+
+
+@app.command("train")
+def train_command(
+    config: Annotated[Path | None, typer.Argument(help="experiment YAML (not needed with --resume)")] = None,
+    set_: SetOption = None,
+    resume: Annotated[Path | None, typer.Option("--resume", help="continue the run in this directory")] = None,
+    run_dir: Annotated[Path | None, typer.Option("--run-dir", help="write the run here instead of a new folder")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="no progress bar")] = False,
+) -> None:
+    """Train the modular learner in simulation per CONFIG."""
+    from modlearn.training import read_metrics, train
+
+    plugins = get_plugins()
+    if resume is not None:
+        if not (resume / "config.yaml").exists():
+            fail(f"{resume}: not a run directory (no config.yaml)")
+        cfg, target = None, resume
+        from modlearn.training import load_run_config
+
+        try:
+            cfg = load_run_config(resume, plugins)
+        except ConfigError as exc:
+            fail(str(exc))
+    elif config is None:
+        fail("train needs a CONFIG file or --resume RUN_DIR")
+        return
+    else:
+        cfg, target = load_or_exit(config, set_), run_dir
+    total = sum(s.trials for s in cfg.schedule)
+    start = len(read_metrics(resume)) if resume else 0
+    with Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(), disable=quiet, console=out,
+    ) as progress:  # fmt: skip
+        task = progress.add_task(cfg.name, total=total, completed=min(start, total), info="")
+
+        def on_trial(rec, recent) -> None:
+            rate = sum(recent) / len(recent)
+            progress.update(task, completed=rec["trial"] + 1,
+                            info=f"success(50) {rate:.2f}  modules {rec['modules']}  {rec['opponent']}")  # fmt: skip
+
+        try:
+            run = train(cfg, run_dir=target, resume=resume is not None, plugins=plugins, on_trial=on_trial)
+        except ConfigError as exc:
+            fail(str(exc))
+        except ValueError as exc:
+            fail(f"error: {exc}")
+        except KeyboardInterrupt:
+            fail("interrupted; the last checkpoint stands: continue with --resume", 130)
+    recs = read_metrics(run.directory)
+    last = recs[-50:]
+    out.print(f"run: {run.directory}  trials {len(recs)}/{total}  success(last {len(last)}) "
+              f"{sum(r['success'] for r in last) / max(1, len(last)):.2f}  modules {recs[-1]['modules'] if recs else 1}")  # fmt: skip
+
+
+@app.command("eval")
+def eval_command(
+    run_dir: Annotated[Path, typer.Argument(help="a run directory")],
+    trials: Annotated[int, typer.Option(help="trials per opponent policy")] = 50,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Evaluate a run's greedy policy against each opponent policy."""
+    from modlearn.training import evaluate
+
+    if not (run_dir / "config.yaml").exists():
+        fail(f"{run_dir}: not a run directory (no config.yaml)")
+    try:
+        result = evaluate(run_dir, trials=trials)
+    except (ConfigError, ValueError) as exc:
+        fail(f"error: {exc}")
+    (run_dir / "eval.json").write_text(json.dumps(result, indent=2))
+    if as_json:
+        print(json.dumps(result, indent=2))
+        return
+    out.print(f"{run_dir}: {result['trials_trained']} trials trained, {result['modules']} modules")
+    for policy, r in result["policies"].items():
+        out.print(f"  {policy:>14}: success {r['success']:.2f}  (95% CI {r['ci95'][0]:.2f}-{r['ci95'][1]:.2f}, "
+                  f"{r['trials']} trials)")  # fmt: skip
+
+
+@app.command("plot")
+def plot_command(
+    run_dirs: Annotated[list[Path], typer.Argument(help="run directories (or folders of them)")],
+    output: Annotated[Path, typer.Option("--out", "-o", help="PNG file")] = Path("success.png"),
+    window: Annotated[int, typer.Option(help="success rate over this many trials")] = 50,
+) -> None:
+    """Fig. 7-style success-rate curves of runs (runs under one folder are averaged)."""
+    from modlearn.experiment import plot_curves
+
+    groups: dict[str, list[Path]] = {}
+    for d in run_dirs:
+        if (d / "metrics.jsonl").exists():
+            groups.setdefault(d.name, []).append(d)
+        else:
+            subs = sorted(p.parent for p in d.glob("*/metrics.jsonl"))
+            if not subs:
+                fail(f"{d}: no metrics.jsonl in it or its sub-folders")
+            groups[d.name] = subs
+    plot_curves(groups, output, window=window)
+    out.print(f"wrote {output}")
+
+
+experiment_app = typer.Typer(help="Reproduce the paper's experiments.", no_args_is_help=True)
+app.add_typer(experiment_app, name="experiment")
+
+
+@experiment_app.command("fig7")
+def fig7_command(
+    config: Annotated[Path, typer.Option("--config", help="base config")] = Path("examples/passing.yaml"),
+    seeds: Annotated[int, typer.Option(help="seeds per condition")] = 10,
+    output: Annotated[Path, typer.Option("--out", help="output folder")] = Path("runs/fig7"),
+    conditions: Annotated[str, typer.Option(help="comma list of conditions")] = (
+        "multi_sched,mono_sched,multi_nosched,mono_nosched,oracle_sched,multi_sched_bayes,multi_nosched_bayes"
+    ),
+    workers: Annotated[int, typer.Option(help="parallel processes")] = os.cpu_count() or 1,
+    executor: Annotated[str, typer.Option(help="local or ray (RAY_ADDRESS or --ray-address)")] = "local",
+    ray_address: Annotated[str | None, typer.Option("--ray-address")] = None,
+    set_: SetOption = None,
+) -> None:
+    """The paper's Fig. 7: multi-module vs monolithic, with and without the schedule, plus the oracle."""
+    from modlearn.experiment import fig7
+
+    try:
+        base, _ = read_yaml(config)
+        for assignment in set_ or []:
+            base = apply_override(base, assignment)
+        validate_config(base, get_plugins().registry, source=str(config))
+    except ConfigError as exc:
+        fail(str(exc))
+    if ray_address:
+        os.environ["RAY_ADDRESS"] = ray_address
+    names = [c.strip() for c in conditions.split(",") if c.strip()]
+    total = len(names) * seeds
+    with Progress(TextColumn("fig7"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=out) as prog:
+        task = prog.add_task("runs", total=total)
+        try:
+            summary = fig7(base, output, seeds=seeds, conditions=names, workers=workers, executor=executor,
+                           on_done=lambda _: prog.advance(task))  # fmt: skip
+        except ValueError as exc:
+            fail(f"error: {exc}")
+    for name, c in summary["conditions"].items():
+        stages = "  ".join(f"{s['success_mean']:.2f}" for s in c["stages"])
+        out.print(f"{name:>20}: stage success {stages}  modules {c['final_modules']}  "
+                  f"sel.acc {c['stage3_selection_accuracy']}")  # fmt: skip
+    out.print(f"wrote {output / 'summary.json'} and {output / 'fig7.png'}")

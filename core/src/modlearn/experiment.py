@@ -1,0 +1,186 @@
+"""Experiments: many runs of a base config under named conditions and seeds (paper Fig. 7)."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from modlearn.analysis import mean_ci95, success_curve, summarize_run
+from modlearn.config import validate_config
+from modlearn.plugins import get_plugins
+from modlearn.training import read_metrics, train
+
+MONO = {"agent": {"max_modules": 1, "new_module": {"enabled": False}}}
+
+
+def _no_schedule(base: dict[str, Any]) -> dict[str, Any]:
+    return {"schedule": [{"trials": sum(s["trials"] for s in base["schedule"]), "opponent": "random"}]}
+
+
+#: Fig. 7's conditions as changes to the base config (``None`` = the schedule is replaced).
+FIG7_CONDITIONS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
+    "multi_sched": lambda base: {},
+    "mono_sched": lambda base: MONO,
+    "multi_nosched": _no_schedule,
+    "mono_nosched": lambda base: _merge(_no_schedule(base), MONO),
+    "oracle_sched": lambda base: {"agent": {"gate": {"kind": "oracle"}}},
+    "multi_sched_bayes": lambda base: {"agent": {"gate": {"kind": "bayes"}}},
+    "multi_nosched_bayes": lambda base: _merge(_no_schedule(base), {"agent": {"gate": {"kind": "bayes"}}}),
+}
+
+
+def _merge(base: dict[str, Any], change: dict[str, Any]) -> dict[str, Any]:
+    """Deep-merge ``change`` into a copy of ``base``; a changed ``kind`` replaces the section."""
+    out = copy.deepcopy(base)
+    for key, value in change.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            if "kind" in value and value["kind"] != out[key].get("kind"):
+                out[key] = copy.deepcopy(value)
+            else:
+                out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def condition_config(base: dict[str, Any], condition: str, seed: int, out: Path) -> dict[str, Any]:
+    data = _merge(base, FIG7_CONDITIONS[condition](base))
+    data.update({"seed": seed, "name": condition, "output_dir": str(out)})
+    return data
+
+
+def _job(data: dict[str, Any], run_dir: str) -> str:
+    plugins = get_plugins()
+    cfg = validate_config(data, plugins.registry, source=f"{run_dir}/config")
+    train(cfg, run_dir=Path(run_dir), plugins=plugins)
+    return run_dir
+
+
+def run_jobs(jobs: list[tuple[dict[str, Any], str]], *, workers: int, executor: str = "local",
+             on_done: Callable[[str], None] | None = None) -> list[str]:  # fmt: skip
+    """Run ``(config, run_dir)`` jobs on local processes or a Ray cluster."""
+    if executor == "ray":
+        import ray  # optional dependency: pip install "modlearn[ray]"
+
+        if not ray.is_initialized():
+            ray.init(address=os.environ.get("RAY_ADDRESS") or None, num_cpus=None if os.environ.get("RAY_ADDRESS") else workers)
+        remote = ray.remote(num_cpus=1)(_job)
+        refs = [remote.remote(d, r) for d, r in jobs]
+        done = []
+        for ref in refs:
+            done.append(ray.get(ref))
+            if on_done:
+                on_done(done[-1])
+        return done
+    if executor != "local":
+        raise ValueError(f"unknown executor '{executor}'; use 'local' or 'ray'")
+    if workers <= 1:
+        done = []
+        for d, r in jobs:
+            done.append(_job(d, r))
+            if on_done:
+                on_done(done[-1])
+        return done
+    done = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(_job, d, r) for d, r in jobs]
+        for fut in as_completed(futures):
+            done.append(fut.result())
+            if on_done:
+                on_done(done[-1])
+    return done
+
+
+def summarize_condition(run_dirs: list[Path], window: int) -> dict[str, Any]:
+    per_seed = [summarize_run(read_metrics(d), window=window) for d in run_dirs]
+    n_stages = len(per_seed[0]["stages"])
+    stages = []
+    for i in range(n_stages):
+        vals = [s["stages"][i]["success"] for s in per_seed]
+        lo, hi = mean_ci95(vals)
+        stages.append({"trials": per_seed[0]["stages"][i]["trials"], "success_mean": float(np.mean(vals)),
+                       "success_ci95": [lo, hi], "success_per_seed": vals})  # fmt: skip
+
+    def mean_of(key: str) -> float | None:
+        vals = [s[key] for s in per_seed if s[key] is not None]
+        return float(np.mean(vals)) if vals else None
+
+    return {
+        "stages": stages,
+        "final_modules": [s["final_modules"] for s in per_seed],
+        "new_module_delay_trials": [s["new_module_delay_trials"] for s in per_seed],
+        "stage3_selection_accuracy": mean_of("last_stage_selection_accuracy"),
+        "stage3_selection_accuracy_per_seed": [s["last_stage_selection_accuracy"] for s in per_seed],
+        "switch_latency_steps_median": mean_of("switch_latency_steps_median"),
+        "false_switches_per_1e4_steps": mean_of("false_switches_per_1e4_steps"),
+        "run_dirs": [str(d) for d in run_dirs],
+    }
+
+
+def plot_curves(groups: dict[str, list[Path]], path: Path, *, window: int = 50, title: str = "") -> None:
+    """Success rate over the last ``window`` trials, mean over runs with a 95% band (Fig. 7)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for name, dirs in groups.items():
+        curves = [success_curve(read_metrics(d), window) for d in dirs]
+        n = min(len(c) for c in curves)
+        arr = np.stack([c[:n] for c in curves])
+        mean = arr.mean(axis=0)
+        x = np.arange(1, n + 1)
+        (line,) = ax.plot(x, mean, label=f"{name} (n={len(dirs)})")
+        if len(dirs) > 1:
+            half = 1.96 * arr.std(axis=0, ddof=1) / np.sqrt(len(dirs))
+            ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.15)
+    ax.set_xlabel("trial")
+    ax.set_ylabel(f"success rate (last {window} trials)")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def fig7(base: dict[str, Any], out: Path, *, seeds: int, conditions: list[str], workers: int,
+         executor: str = "local", on_done: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
+    """Run the conditions x seeds, write ``out/summary.json`` and ``out/fig7.png``."""
+    out.mkdir(parents=True, exist_ok=True)
+    plugins = get_plugins()
+    jobs, groups = [], {}
+    for cond in conditions:
+        if cond not in FIG7_CONDITIONS:
+            raise ValueError(f"unknown condition '{cond}'; known: {', '.join(FIG7_CONDITIONS)}")
+        for seed in range(seeds):
+            data = condition_config(base, cond, seed, out)
+            validate_config(data, plugins.registry, source=f"condition {cond}")
+            run_dir = out / cond / f"seed{seed}"
+            if (run_dir / "metrics.jsonl").exists():
+                import shutil
+
+                shutil.rmtree(run_dir)
+            jobs.append((data, str(run_dir)))
+            groups.setdefault(cond, []).append(run_dir)
+    run_jobs(jobs, workers=workers, executor=executor, on_done=on_done)
+    window = int(base.get("agent", {}).get("gate", {}).get("window", 10))
+    summary = {
+        "seeds": seeds,
+        "base_config": base,
+        "conditions": {c: summarize_condition(d, window) for c, d in groups.items()},
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    plot_curves(groups, out / "fig7.png", title="Success rate during learning (cf. paper Fig. 7)")
+    return summary
