@@ -1,0 +1,335 @@
+"""The 3-on-1 passing task as a :class:`modlearn.Environment` and a :class:`gymnasium.Env`.
+
+One trial: the passer (the learner) drives to the ball; the automatic kicker kicks the ball along
+the passer's heading as soon as it lies in the kick region; the trial ends when the ball reaches
+a teammate's reception zone (success), touches the opponent (intercepted), hits a wall after a
+kick or leaves the field (out of bounds), stops after a kick (stopped), or after ``max_frames``
+camera frames (timeout, a truncation).
+
+Reward of a ``step``: ``reward_success`` (+1) when it ends in a success, ``reward_failure`` (0)
+when it ends in any other terminal outcome, nothing extra on timeout, minus ``step_cost`` (0) per
+camera frame the step covered.
+
+The pymunk module is imported when the first environment is built, not when this module is.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces as gym_spaces
+
+from modlearn import Environment, Outcome
+from modlearn_sim_pymunk.config import PassingConfig
+from modlearn_sim_pymunk.opponents import BUILTIN_POLICIES, OpponentPolicy, WorldView
+from modlearn_sim_pymunk.spaces import (
+    N_ACTIONS,
+    N_STATES,
+    STATE_SHAPE,
+    StateComponents,
+    decode_action,
+    decode_state,
+    encode_state,
+)
+
+if TYPE_CHECKING:
+    from modlearn_sim_pymunk.physics import World
+
+_BIN = 2 * math.pi / 8
+_HALF_BIN = _BIN / 2
+_TWO_PI = 2 * math.pi
+_GRID_HALF = 11 / 2
+
+
+def registered_policies() -> dict[str, Callable[[], OpponentPolicy]]:
+    """Opponent-policy factories by name: the built-in names first (as the modlearn registry
+    holds them, slot ``opponent_policy``, else the built-in class), then the registry's others."""
+    found: dict[str, Callable[[], OpponentPolicy]] = {}
+    try:
+        from modlearn import get_registry
+
+        registry = get_registry()
+        for name in registry.kinds("opponent_policy"):
+            found[name] = registry.get("opponent_policy", name)
+    except Exception:  # no usable registry: the built-ins still work
+        pass
+    out: dict[str, Callable[[], OpponentPolicy]] = {n: found.pop(n, cls) for n, cls in BUILTIN_POLICIES.items()}
+    out.update(found)
+    return out
+
+
+class PassingEnv(Environment, gym.Env):
+    """The paper's 3-on-1 passing task (section 4, Figs. 3-5) in pymunk.
+
+    Observation: the discrete state index (``Discrete(61952)``, see :mod:`modlearn_sim_pymunk.spaces`).
+    Action: ``Discrete(27)``, ``a = 9 * ix + 3 * iy + iw`` for (x_d, y_d, w_d).
+
+    It is both a ``modlearn.Environment`` (built by the core as ``PassingEnv(config)``) and a
+    ``gymnasium.Env`` (``gymnasium.make("modlearn_sim_pymunk:modlearn/Passing3on1-v0", **fields)``;
+    keyword arguments other than ``render_mode`` are config fields).
+    """
+
+    kind: ClassVar[str] = "pymunk_passing"
+    Config: ClassVar[type[PassingConfig]] = PassingConfig
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    n_states: int = N_STATES
+    n_actions: int = N_ACTIONS
+    state_shape: tuple[int, ...] = STATE_SHAPE
+    encode_state = staticmethod(encode_state)
+    decode_state = staticmethod(decode_state)
+    decode_action = staticmethod(decode_action)
+
+    def __init__(self, config: PassingConfig | None = None, *, render_mode: str | None = None,
+                 **overrides: Any) -> None:  # fmt: skip
+        if config is None:
+            config = PassingConfig(**overrides)
+        elif overrides:
+            config = type(config).model_validate({**config.model_dump(), **overrides})
+        super().__init__(config)
+        self.config: PassingConfig = config
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} not in {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        self.observation_space = gym_spaces.Discrete(N_STATES)
+        self.action_space = gym_spaces.Discrete(N_ACTIONS)
+        self._factories = registered_policies()
+        self.opponent_policies: tuple[str, ...] = tuple(self._factories)
+        if config.opponent_policy not in self._factories:
+            raise ValueError(f"opponent_policy {config.opponent_policy!r} not in {self.opponent_policies}")
+        self._signs = [decode_action(a) for a in range(N_ACTIONS)]
+        self.world: World | None = None
+        self.view: WorldView | None = None
+        self.policy_name = config.opponent_policy
+        self._done = True
+
+    # --- trial -------------------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[int, dict[str, Any]]:
+        """Start a trial; ``options={"opponent_policy": name}`` picks the opponent's policy."""
+        gym.Env.reset(self, seed=seed)
+        from modlearn_sim_pymunk.physics import World
+
+        name = (options or {}).get("opponent_policy") or self.config.opponent_policy
+        if name not in self._factories:
+            self._factories = registered_policies()
+            self.opponent_policies = tuple(self._factories)
+        if name not in self._factories:
+            raise ValueError(f"unknown opponent_policy {name!r}; valid: {', '.join(self.opponent_policies)}")
+        cfg = self.config
+        passer, ball, opponent = self._start_positions()
+        self.world = world = World(cfg, passer, ball, opponent)
+        self.view = view = WorldView(
+            cfg.field_width, cfg.field_length, cfg.robot_radius, cfg.ball_radius, cfg.opponent_max_speed,
+            cfg.opponent_react_delay, cfg.lane_fraction, cfg.teammate_left, cfg.teammate_right,
+        )  # fmt: skip
+        self.policy_name = name
+        self.policy: OpponentPolicy = self._factories[name]()
+        self._passer_body, self._opp_body, self._ball = world.passer.body, world.opponent.body, world.ball
+        self._pv = [0.0, 0.0, 0.0]  # passer's commanded world velocity (after the acceleration limit)
+        self._ov = [0.0, 0.0, 0.0]  # opponent's
+        self.frames = 0
+        self.time = 0.0
+        self.kicks = 0
+        self._next_kick = 0.0
+        self.outcome = Outcome.NONE
+        self._done = False
+        self._read()
+        self.policy.reset(view, self.np_random)
+        self.state = self._compute_state()
+        return self.state, self._info()
+
+    def _start_positions(self) -> tuple[tuple[float, float, float], tuple[float, float], tuple[float, float, float]]:
+        cfg = self.config
+        pn, hn = cfg.start_position_noise, cfg.start_heading_noise
+        rng = self.np_random
+
+        def jitter(p: tuple[float, ...], heading: bool) -> tuple[float, ...]:
+            x, y = p[0], p[1]
+            if pn > 0:
+                dx, dy = rng.uniform(-pn, pn, size=2)
+                x = min(max(x + dx, cfg.robot_radius), cfg.field_width - cfg.robot_radius)
+                y = min(max(y + dy, cfg.robot_radius), cfg.field_length - cfg.robot_radius)
+            if not heading:
+                return float(x), float(y)
+            th = p[2] + (rng.uniform(-hn, hn) if hn > 0 else 0.0)
+            return float(x), float(y), float(th)
+
+        return jitter(cfg.passer_start, True), jitter(cfg.ball_start, False), jitter(cfg.opponent_start, True)  # type: ignore[return-value]
+
+    def step(self, action: int) -> tuple[int, float, bool, bool, dict[str, Any]]:
+        """Apply ``action`` for one camera frame, or (``hold_action``) until the discrete state
+        changes, the trial ends or ``hold_max_frames`` frames have passed."""
+        if self._done:
+            raise RuntimeError("step() called before reset() or after the trial ended")
+        sx, sy, sw = self._signs[int(action)]
+        cfg = self.config
+        cap = cfg.hold_max_frames if cfg.hold_action else 1
+        start_state = self.state
+        reward = 0.0
+        for _ in range(cap):
+            reward -= cfg.step_cost
+            self._frame(sx, sy, sw)
+            if self.outcome is not Outcome.NONE or self.state != start_state:
+                break
+        terminated = self.outcome not in (Outcome.NONE, Outcome.TIMEOUT)
+        truncated = self.outcome is Outcome.TIMEOUT
+        if terminated:
+            reward += cfg.reward_success if self.outcome.is_success else cfg.reward_failure
+        self._done = terminated or truncated
+        return self.state, float(reward), terminated, truncated, self._info()
+
+    def _info(self) -> dict[str, Any]:
+        return {
+            "outcome": self.outcome,
+            "opponent_policy": self.policy_name,
+            "frames": self.frames,
+            "time": self.time,
+            "kicks": self.kicks,
+        }
+
+    # --- one camera frame --------------------------------------------------------------------
+
+    def _frame(self, sx: int, sy: int, sw: int) -> None:
+        cfg, view, world = self.config, self.view, self.world
+        assert view is not None and world is not None
+        dt = cfg.frame_dt
+        # passer: robot-frame command -> world frame, then the acceleration limit
+        th = view.passer[2]
+        c, s = math.cos(th), math.sin(th)
+        tx, ty = sx * cfg.passer_max_speed, sy * cfg.passer_max_speed
+        _ramp(self._pv, c * tx - s * ty, s * tx + c * ty, sw * cfg.passer_max_omega,
+              cfg.passer_accel * dt, cfg.passer_angular_accel * dt)  # fmt: skip
+        world.passer.drive(*self._pv)
+        # opponent: its policy's world-frame command, clipped, then the acceleration limit
+        vx, vy, w = self.policy.command(view)
+        speed = math.hypot(vx, vy)
+        if speed > cfg.opponent_max_speed:
+            vx, vy = vx * cfg.opponent_max_speed / speed, vy * cfg.opponent_max_speed / speed
+        w = min(max(w, -cfg.opponent_max_omega), cfg.opponent_max_omega)
+        _ramp(self._ov, vx, vy, w, cfg.opponent_accel * dt, 4 * cfg.opponent_accel * dt)
+        world.opponent.drive(*self._ov)
+
+        world.step_frame()
+        self.frames += 1
+        self.time = view.time = self.frames * dt
+        self._read()
+        self.outcome = self._judge()
+        if self.outcome is Outcome.NONE:
+            self._maybe_kick()
+            if self.frames >= cfg.max_frames:
+                self.outcome = Outcome.TIMEOUT
+        self.state = self._compute_state()
+
+    def _read(self) -> None:
+        """Copy the bodies' poses into the world view (one read of each per frame)."""
+        view = self.view
+        assert view is not None
+        view.ball[0], view.ball[1] = self._ball.position
+        view.ball_velocity[0], view.ball_velocity[1] = self._ball.velocity
+        p, o = self._passer_body, self._opp_body
+        view.passer[0], view.passer[1] = p.position
+        view.passer[2] = p.angle
+        view.opponent[0], view.opponent[1] = o.position
+        view.opponent[2] = o.angle
+
+    def _judge(self) -> Outcome:
+        world, view, cfg = self.world, self.view, self.config
+        assert world is not None and view is not None
+        if world.touched_opponent:
+            return Outcome.INTERCEPTED
+        bx, by = view.ball
+        rr = cfg.reception_radius
+        (lx, ly), (rx, ry) = cfg.teammate_left, cfg.teammate_right
+        if world.touched_mate == 1 or (bx - lx) ** 2 + (by - ly) ** 2 <= rr * rr:
+            return Outcome.SUCCESS_LEFT
+        if world.touched_mate == 2 or (bx - rx) ** 2 + (by - ry) ** 2 <= rr * rr:
+            return Outcome.SUCCESS_RIGHT
+        if not (0.0 <= bx <= cfg.field_width and 0.0 <= by <= cfg.field_length):
+            return Outcome.OUT_OF_BOUNDS
+        if view.kicked:
+            if world.hit_wall:
+                return Outcome.OUT_OF_BOUNDS
+            vx, vy = view.ball_velocity
+            if vx * vx + vy * vy < cfg.ball_stop_speed**2:
+                return Outcome.BALL_STOPPED
+        return Outcome.NONE
+
+    def in_kick_region(self, forward: float, left: float) -> bool:
+        """Whether a ball centre at ``(forward, left)`` in the passer's frame is kickable."""
+        cfg = self.config
+        near = cfg.contact_distance - 0.02
+        return near <= forward <= cfg.contact_distance + cfg.kick_depth and abs(left) <= cfg.kick_half_width
+
+    def _maybe_kick(self) -> None:
+        view, world, cfg = self.view, self.world, self.config
+        assert view is not None and world is not None
+        if self.time < self._next_kick:
+            return
+        px, py, th = view.passer
+        dx, dy = view.ball[0] - px, view.ball[1] - py
+        c, s = math.cos(th), math.sin(th)
+        if self.in_kick_region(c * dx + s * dy, -s * dx + c * dy):
+            world.kick(th, cfg.kick_speed)
+            world.hit_wall = False
+            view.kicked = True
+            self.kicks += 1
+            self._next_kick = self.time + cfg.kick_cooldown
+            view.ball_velocity[0], view.ball_velocity[1] = world.ball.velocity
+
+    def _compute_state(self) -> int:
+        """The discrete state of the current frame (inlined :mod:`.spaces` arithmetic)."""
+        view, cfg = self.view, self.config
+        assert view is not None
+        px, py, th = view.passer
+        bx, by = view.ball
+        dx, dy = bx - px, by - py
+        c, s = math.cos(th), math.sin(th)
+        fwd, left = c * dx + s * dy, -s * dx + c * dy
+        k = 1.0 / (math.hypot(dx, dy) + cfg.mirror_d0)
+        col = int((1.0 - left * k) * _GRID_HALF)
+        row = int((1.0 - fwd * k) * _GRID_HALF)
+        col = 0 if col < 0 else (10 if col > 10 else col)
+        row = 0 if row < 0 else (10 if row > 10 else row)
+        ab = math.atan2(dy, dx) - _HALF_BIN  # bin 0 centred on the ball's bearing
+        ox, oy = view.opponent[0], view.opponent[1]
+        (lx, ly), (rx, ry) = cfg.teammate_left, cfg.teammate_right
+        opp = int(((math.atan2(oy - py, ox - px) - ab) % _TWO_PI) // _BIN) & 7
+        tl = int(((math.atan2(ly - py, lx - px) - ab) % _TWO_PI) // _BIN) & 7
+        tr = int(((math.atan2(ry - py, rx - px) - ab) % _TWO_PI) // _BIN) & 7
+        return (((col * 11 + row) * 8 + opp) * 8 + tl) * 8 + tr
+
+    def state_components(self) -> StateComponents:
+        """The current state split into ``(col, row, opp, left, right)``."""
+        return decode_state(self.state)
+
+    # --- views -------------------------------------------------------------------------------
+
+    def render(self) -> np.ndarray | None:  # type: ignore[override]
+        """``rgb_array``: the top view with the passer's omni-camera image beside it."""
+        if self.render_mode is None:
+            return None
+        from modlearn_sim_pymunk.render import render_frame
+
+        return render_frame(self)
+
+    def close(self) -> None:
+        self.world = None
+
+
+def _ramp(v: list[float], tx: float, ty: float, tw: float, dv: float, dw: float) -> None:
+    """Move the commanded velocity ``v`` toward ``(tx, ty, tw)`` by at most ``dv`` (linear, as a
+    vector) and ``dw`` (angular)."""
+    ex, ey = tx - v[0], ty - v[1]
+    e = math.hypot(ex, ey)
+    if e <= dv:
+        v[0], v[1] = tx, ty
+    else:
+        v[0] += ex * dv / e
+        v[1] += ey * dv / e
+    ew = tw - v[2]
+    v[2] = tw if -dw <= ew <= dw else v[2] + (dw if ew > 0 else -dw)

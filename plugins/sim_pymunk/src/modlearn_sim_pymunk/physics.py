@@ -1,0 +1,146 @@
+"""The pymunk world of one trial: walls, four robots, the ball, and the contact events.
+
+Top-down, no gravity. Robots are dynamic discs driven the way pymunk's tank demo drives its
+tank: each is tied to a kinematic *control body* by a :class:`pymunk.PivotJoint` (linear) and a
+:class:`pymunk.GearJoint` (angular), both with ``max_bias = 0`` (match velocities, never correct
+positions) and a ``max_force`` (the motors' force and torque limits). Setting the control
+body's velocity is the motor command; the robot follows as fast as its force limit allows and
+pushes or is pushed by what it touches. The teammates stand still (kinematic bodies).
+
+The ball rolls with a constant rolling-resistance deceleration applied in its velocity
+function (pymunk has no rolling friction; global damping would be exponential, not Coulomb).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import pymunk
+
+from modlearn_sim_pymunk.config import PassingConfig, Point, Pose
+
+BALL, WALL, PASSER, OPPONENT, MATE_LEFT, MATE_RIGHT = 1, 2, 3, 4, 5, 6
+
+
+def rolling_resistance(deceleration: float) -> Callable[[pymunk.Body, object, float, float], None]:
+    """A ball velocity function: speed drops by ``deceleration * dt`` per step, down to rest."""
+
+    def update(body: pymunk.Body, gravity: object, damping: float, dt: float) -> None:
+        vx, vy = body.velocity
+        speed = math.hypot(vx, vy)
+        if speed == 0.0:
+            return
+        drop = deceleration * dt
+        if speed <= drop:
+            body.velocity = (0.0, 0.0)
+        else:
+            k = 1.0 - drop / speed
+            body.velocity = (vx * k, vy * k)
+        body.angular_velocity = 0.0
+
+    return update
+
+
+class Robot:
+    """An omni-directional robot: a dynamic disc and the kinematic control body it follows."""
+
+    def __init__(self, space: pymunk.Space, cfg: PassingConfig, pose: Pose, accel: float, angular_accel: float,
+                 collision_type: int) -> None:  # fmt: skip
+        x, y, heading = pose
+        moment = pymunk.moment_for_circle(cfg.robot_mass, 0.0, cfg.robot_radius)
+        self.body = pymunk.Body(cfg.robot_mass, moment)
+        self.body.position = (x, y)
+        self.body.angle = heading
+        self.shape = pymunk.Circle(self.body, cfg.robot_radius)
+        self.shape.friction = 0.3
+        self.shape.elasticity = 0.2
+        self.shape.collision_type = collision_type
+        self.control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        self.control.position = (x, y)
+        self.control.angle = heading
+        pivot = pymunk.PivotJoint(self.control, self.body, (0.0, 0.0), (0.0, 0.0))
+        pivot.max_bias = 0.0
+        pivot.max_force = cfg.drive_force_factor * cfg.robot_mass * accel
+        gear = pymunk.GearJoint(self.control, self.body, 0.0, 1.0)
+        gear.max_bias = 0.0
+        gear.max_force = cfg.drive_force_factor * moment * angular_accel
+        space.add(self.body, self.shape, self.control, pivot, gear)
+
+    def drive(self, vx: float, vy: float, omega: float) -> None:
+        """Motor command: world-frame velocity and angular velocity to follow."""
+        self.control.velocity = (vx, vy)
+        self.control.angular_velocity = omega
+
+
+class World:
+    """The bodies of one trial in a fresh :class:`pymunk.Space`, plus contact events.
+
+    ``touched_opponent``, ``hit_wall`` and ``touched_mate`` (0 none, 1 left, 2 right) latch when
+    the ball begins touching the opponent, a wall or a teammate.
+    """
+
+    def __init__(self, cfg: PassingConfig, passer: Pose, ball: Point, opponent: Pose) -> None:
+        self.cfg = cfg
+        self.space = space = pymunk.Space()
+        space.iterations = 10
+        w, length, t = cfg.field_width, cfg.field_length, cfg.wall_thickness
+        corners = [(-t, -t), (w + t, -t), (w + t, length + t), (-t, length + t)]
+        for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
+            wall = pymunk.Segment(space.static_body, a, b, t)
+            wall.elasticity = cfg.wall_elasticity
+            wall.friction = 0.3
+            wall.collision_type = WALL
+            space.add(wall)
+        self.passer = Robot(space, cfg, passer, cfg.passer_accel, cfg.passer_angular_accel, PASSER)
+        self.opponent = Robot(space, cfg, opponent, cfg.opponent_accel, cfg.opponent_accel * 4, OPPONENT)
+        self.mates = []
+        for pos, ctype in ((cfg.teammate_left, MATE_LEFT), (cfg.teammate_right, MATE_RIGHT)):
+            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            body.position = pos
+            shape = pymunk.Circle(body, cfg.robot_radius)
+            shape.elasticity = 0.2
+            shape.collision_type = ctype
+            space.add(body, shape)
+            self.mates.append(body)
+        self.ball = pymunk.Body(cfg.ball_mass, pymunk.moment_for_circle(cfg.ball_mass, 0.0, cfg.ball_radius))
+        self.ball.position = ball
+        self.ball.velocity_func = rolling_resistance(cfg.ball_deceleration)
+        ball_shape = pymunk.Circle(self.ball, cfg.ball_radius)
+        ball_shape.elasticity = cfg.ball_elasticity
+        ball_shape.friction = 0.2
+        ball_shape.collision_type = BALL
+        space.add(self.ball, ball_shape)
+
+        self.touched_opponent = False
+        self.hit_wall = False
+        self.touched_mate = 0
+        space.on_collision(BALL, OPPONENT, begin=self._on_opponent)
+        space.on_collision(BALL, WALL, begin=self._on_wall)
+        space.on_collision(BALL, MATE_LEFT, begin=self._on_mate, data=1)
+        space.on_collision(BALL, MATE_RIGHT, begin=self._on_mate, data=2)
+        self.dt = cfg.substep_dt
+        self.substeps = cfg.substeps
+
+    def _on_opponent(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        self.touched_opponent = True
+
+    def _on_wall(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        self.hit_wall = True
+
+    def _on_mate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: int) -> None:
+        self.touched_mate = self.touched_mate or data
+
+    def step_frame(self) -> None:
+        """Advance one camera frame (``substeps`` physics steps)."""
+        step, dt = self.space.step, self.dt
+        for _ in range(self.substeps):
+            step(dt)
+
+    def kick(self, heading: float, speed: float) -> None:
+        """Impulse that sends the ball along ``heading`` at ``speed``."""
+        vx, vy = self.ball.velocity
+        m = self.ball.mass
+        self.ball.apply_impulse_at_world_point(
+            (m * (speed * math.cos(heading) - vx), m * (speed * math.sin(heading) - vy)), self.ball.position
+        )
