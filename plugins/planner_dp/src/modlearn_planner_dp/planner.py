@@ -1,0 +1,225 @@
+"""Planner ``dp``: the action values of paper section 3.2 by value iteration over a sparse model.
+
+    Q(s,a) = sum_s' P(s'|s,a) [ R(s,a,s') + gamma max_a' Q(s',a') ]        (eq. 3)
+
+The sum runs over the model's edges only; a terminal edge contributes its reward and no future
+value. A pair that is not a row of the model is *unknown* and worth a constant: ``unknown_value``
+(default 0) or, with ``unknown="optimistic"``, R-max style ``r_max / (1 - gamma)``.
+
+Solving: Gauss-Seidel sweeps until the largest change of V in a sweep is at most
+``theta = tol (1 - gamma) / gamma``, which bounds the error of V by ``tol`` (sup norm). After the
+first solve, ``plan`` warm-starts from the previous V; with ``replan="incremental"`` it then backs
+up only the states whose successors moved by more than theta (work-list value iteration, the
+cheap-per-backup form of prioritized sweeping), falling back to full sweeps beyond
+``incremental_budget`` sweeps' worth of backups. No model diff is needed: the first warm sweep
+finds every state the new experience changed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from modlearn import ComponentConfig, Planner, PlanningModel
+from pydantic import Field
+
+_MAGIC = "modlearn-planner-dp"
+_VERSION = 1
+
+
+def _kernels():
+    from modlearn_planner_dp import kernels
+
+    return kernels
+
+
+def sorted_rows(model: PlanningModel):
+    """The model's rows sorted by (state, action) as (row_state, row_action, indptr, next_state,
+    prob, reward, terminal); the model's own arrays when they are sorted already."""
+    A = model.n_actions
+    key = model.row_state.astype(np.int64) * A + model.row_action
+    steps = np.diff(key)
+    if np.all(steps > 0):
+        return model.row_state, model.row_action, model.indptr, model.next_state, model.prob, model.reward, model.terminal
+    order = np.argsort(key, kind="stable")
+    if np.any(np.diff(key[order]) == 0):
+        raise ValueError("DPPlanner: the model has two rows for one (state, action)")
+    lengths = np.diff(model.indptr)[order]
+    indptr = np.zeros(len(order) + 1, np.int64)
+    np.cumsum(lengths, out=indptr[1:])
+    starts = model.indptr[:-1][order]
+    edges = np.repeat(starts - indptr[:-1], lengths) + np.arange(indptr[-1])
+    return (
+        model.row_state[order], model.row_action[order], indptr, model.next_state[edges],
+        model.prob[edges], model.reward[edges], model.terminal[edges],
+    )  # fmt: skip
+
+
+class CompactModel:
+    """The arrays a sweep reads (see :mod:`modlearn_planner_dp.kernels`), built from a model."""
+
+    def __init__(self, model: PlanningModel) -> None:
+        rs, ra, indptr, nxt, prob, rew, term = sorted_rows(model)
+        k = _kernels()
+        (self.state_ptr, self.active, self.has_unknown, self.rbar, self.sptr, self.succ, self.sp,
+         self.pred_ptr, self.pred) = k.build(
+            model.n_states, model.n_actions, np.ascontiguousarray(rs, np.int64), np.ascontiguousarray(indptr, np.int64),
+            np.ascontiguousarray(nxt, np.int64), np.ascontiguousarray(prob, np.float64),
+            np.ascontiguousarray(rew, np.float64), np.ascontiguousarray(term, np.bool_),
+        )  # fmt: skip
+        self.row_action = np.ascontiguousarray(ra, np.int64)
+
+    def sweep_args(self):
+        return (self.active, self.state_ptr, self.has_unknown, self.rbar, self.sptr, self.succ, self.sp)
+
+    @property
+    def sweep_nbytes(self) -> int:
+        return sum(x.nbytes for x in self.sweep_args())
+
+
+class DPPlanner(Planner):
+    """Planner ``dp``: eq. 3 over a :class:`modlearn.PlanningModel`, epsilon-greedy acting."""
+
+    kind = "dp"
+
+    class Config(ComponentConfig):
+        gamma: float = Field(0.9, ge=0.0, lt=1.0, description="discount rate of eq. 3")
+        tol: float = Field(1e-4, gt=0, description="bound on the error of V (sup norm) at convergence")
+        max_sweeps: int = Field(10_000, ge=1, description="cap on Gauss-Seidel sweeps per plan()")
+        replan: Literal["incremental", "sweep"] = Field(
+            "incremental", description="warm re-plan by a work list of changed states, or by full sweeps"
+        )
+        incremental_budget: float = Field(
+            8.0, gt=0, description="work-list backups allowed, in full sweeps' worth, before full sweeps take over"
+        )
+        unknown: Literal["value", "optimistic"] = Field(
+            "value", description="worth of a (s, a) the model does not know: unknown_value, or r_max/(1-gamma)"
+        )
+        unknown_value: float = Field(0.0, description="with unknown='value': Q of an unknown (s, a)")
+        r_max: float = Field(1.0, description="with unknown='optimistic': the largest one-step reward")
+        epsilon: float = Field(0.1, ge=0.0, le=1.0, description="probability of a uniformly random action in act()")
+
+    def __init__(self, config: Config | None = None, *, n_states: int, n_actions: int, seed: int = 0) -> None:
+        super().__init__(config)
+        self.n_states = int(n_states)
+        self.n_actions = int(n_actions)
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        cfg = self.config
+        self.gamma = float(cfg.gamma)
+        self.unknown = float(cfg.r_max / (1.0 - cfg.gamma) if cfg.unknown == "optimistic" else cfg.unknown_value)
+        # stopping rule: a sweep's largest change <= theta bounds ||V - V*|| by tol
+        self.theta = cfg.tol * (1.0 - self.gamma) / self.gamma if self.gamma > 0 else np.inf
+        self.V = np.full(self.n_states, self.unknown)
+        self._solved = False
+        self._state_ptr = np.zeros(self.n_states + 1, np.int64)
+        self._row_action = np.zeros(0, np.int64)
+        self._qrow = np.zeros(0, np.float64)
+        self.stats: dict[str, float | int | bool | str] = {}
+
+    # --- planning -------------------------------------------------------------------------------
+
+    def plan(self, model: PlanningModel) -> None:
+        if model.n_states != self.n_states or model.n_actions != self.n_actions:
+            raise ValueError(
+                f"DPPlanner: model is {model.n_states} x {model.n_actions}, planner is {self.n_states} x {self.n_actions}"
+            )
+        t0 = time.perf_counter()
+        k = _kernels()
+        cm = CompactModel(model)
+        t1 = time.perf_counter()
+        args = cm.sweep_args()
+        g, unk, V = self.gamma, self.unknown, self.V
+        V[np.diff(cm.state_ptr) == 0] = unk  # states with no known action: every action is unknown
+        backups, sweeps, mode, delta = 0, 0, "sweep", np.inf
+        if self._solved and self.config.replan == "incremental":
+            mode = "incremental"
+            budget = int(self.config.incremental_budget * max(1, len(cm.active)))
+            backups, finished = k.incremental(*args, cm.pred_ptr, cm.pred, g, unk, V, self.theta, budget)
+            if finished:
+                delta = 0.0
+            else:
+                mode = "incremental+sweep"
+        if delta > self.theta:
+            while sweeps < self.config.max_sweeps:
+                delta = k.gs_sweep(*args, g, unk, V)
+                sweeps += 1
+                backups += len(cm.active)
+                if delta <= self.theta:
+                    break
+        self._qrow = k.row_q(cm.rbar, cm.sptr, cm.succ, cm.sp, g, V)
+        self._state_ptr = cm.state_ptr
+        self._row_action = cm.row_action
+        self._solved = True
+        t2 = time.perf_counter()
+        self.stats = {
+            "mode": mode,
+            "sweeps": sweeps,
+            "backups": int(backups),
+            "converged": bool(delta <= self.theta),
+            "last_delta": float(delta),
+            "build_ms": (t1 - t0) * 1e3,
+            "solve_ms": (t2 - t1) * 1e3,
+            "rows": int(model.n_rows),
+        }
+
+    # --- values and acting ----------------------------------------------------------------------
+
+    def q_values(self, state: int) -> np.ndarray:
+        q = np.full(self.n_actions, self.unknown)
+        lo, hi = self._state_ptr[state], self._state_ptr[state + 1]
+        if hi > lo:
+            q[self._row_action[lo:hi]] = self._qrow[lo:hi]
+        return q
+
+    def act(self, state: int, *, explore: bool = True) -> int:
+        rng = self.rng
+        if explore and self.config.epsilon > 0 and rng.random() < self.config.epsilon:
+            return int(rng.integers(self.n_actions))
+        q = self.q_values(int(state))
+        m = q.max()
+        ties = np.flatnonzero(q >= m - 1e-9 * max(1.0, abs(m)))
+        if len(ties) == 1:
+            return int(ties[0])
+        return int(ties[rng.integers(len(ties))])
+
+    # --- files ----------------------------------------------------------------------------------
+
+    def save(self, path: Path) -> None:
+        """One ``.npz`` (written atomically): V, the rows' Q and a JSON header with a version."""
+        path = Path(path)
+        meta = {"magic": _MAGIC, "version": _VERSION, "n_states": self.n_states, "n_actions": self.n_actions,
+                "gamma": self.gamma, "unknown": self.unknown, "solved": self._solved}  # fmt: skip
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".npz", dir=path.parent or ".")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, meta=np.array(json.dumps(meta)), V=self.V, state_ptr=self._state_ptr,
+                         row_action=self._row_action, qrow=self._qrow)  # fmt: skip
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    def load_state(self, path: Path) -> None:
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                arrays = {k: z[k] for k in ("V", "state_ptr", "row_action", "qrow")}
+        except Exception as exc:  # noqa: BLE001 -- zip, key and JSON errors alike
+            raise ValueError(f"{path}: not a readable dp planner file ({exc})") from None
+        if meta.get("magic") != _MAGIC or meta.get("version") != _VERSION:
+            raise ValueError(f"{path}: not a dp planner file of version {_VERSION} ({meta.get('magic')}, {meta.get('version')})")
+        if (meta["n_states"], meta["n_actions"]) != (self.n_states, self.n_actions):
+            raise ValueError(f"{path}: planner for {meta['n_states']} x {meta['n_actions']}, this one is {self.n_states} x {self.n_actions}")
+        V, sp, ra, q = arrays["V"], arrays["state_ptr"], arrays["row_action"], arrays["qrow"]
+        if V.shape != (self.n_states,) or sp.shape != (self.n_states + 1,) or ra.shape != q.shape or int(sp[-1]) != len(q):
+            raise ValueError(f"{path}: arrays of inconsistent shapes")
+        self.V, self._state_ptr, self._row_action, self._qrow = V.astype(np.float64), sp.astype(np.int64), ra.astype(np.int64), q
+        self._solved = bool(meta["solved"])

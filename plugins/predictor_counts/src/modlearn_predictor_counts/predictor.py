@@ -1,0 +1,452 @@
+"""The count forward model of paper section 3.1.
+
+Every transition (s, a, s', r, terminal) is kept in a log ("we simply store all experiences") and
+folded into sparse count tables, from which
+
+    P(s'|s,a)   = n(s,a,s') / n(s,a)                      (eq. 1)
+    R(s,a,s')   = sum of r over n(s,a,s') / n(s,a,s')     (eq. 2)
+
+Nothing of size S x A x S is ever allocated: the tables hold only the (s, a) pairs and the
+(s, a, s', terminal) edges that were observed, sorted by an integer key, so that the planning
+model is a slice-free view of them in CSR order.
+
+Terminal outcomes are edges of their own (the key has a terminal bit): reaching s' and ending the
+trial is a different outcome from reaching s' and going on, and the planner sees both.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zlib
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from modlearn import ComponentConfig, PlanningModel, Predictor
+from pydantic import Field
+
+#: First 8 bytes of a saved model.
+MAGIC = b"MLCOUNTS"
+#: Version of the file layout written by :meth:`CountsPredictor.save`.
+FORMAT_VERSION = 1
+_PREAMBLE = 16  # magic (8) + version (u4) + header length (u4)
+
+# Batches up to this size take the dict path in prob()/visits() (no numpy machinery per call).
+_SMALL_BATCH = 16
+
+
+class _Log:
+    """Growable column arrays of raw transitions, compact dtypes."""
+
+    def __init__(self, n_states: int, n_actions: int, capacity: int = 1024) -> None:
+        self.dtypes = {
+            "s": np.int32 if n_states < 2**31 else np.int64,
+            "a": np.uint8 if n_actions <= 2**8 else (np.uint16 if n_actions <= 2**16 else np.int64),
+            "s2": np.int32 if n_states < 2**31 else np.int64,
+            "r": np.float32,
+            "term": np.bool_,
+        }
+        self.cols = {k: np.empty(capacity, dt) for k, dt in self.dtypes.items()}
+        self.n = 0
+
+    def append(self, **cols: np.ndarray) -> None:
+        m = len(cols["s"])
+        need = self.n + m
+        cap = len(self.cols["s"])
+        if need > cap:
+            cap = max(need, 2 * cap)
+            for k, arr in self.cols.items():
+                grown = np.empty(cap, arr.dtype)
+                grown[: self.n] = arr[: self.n]
+                self.cols[k] = grown
+        for k, v in cols.items():
+            self.cols[k][self.n : need] = v
+        self.n = need
+
+    def view(self, name: str) -> np.ndarray:
+        return self.cols[name][: self.n]
+
+    @property
+    def nbytes(self) -> int:
+        return sum(arr.nbytes for arr in self.cols.values())
+
+
+def _merge_counts(keys, counts, sums, new_keys, new_counts, new_sums):
+    """Add (new_keys, new_counts, new_sums) -- unique, sorted -- into the sorted tables."""
+    pos = np.searchsorted(keys, new_keys)
+    found = np.zeros(len(new_keys), bool)
+    inside = pos < len(keys)
+    found[inside] = keys[pos[inside]] == new_keys[inside]
+    counts = counts.copy()
+    counts[pos[found]] += new_counts[found]
+    if sums is not None:
+        sums = sums.copy()
+        sums[pos[found]] += new_sums[found]
+    fresh = ~found
+    if fresh.any():
+        at = pos[fresh]
+        keys = np.insert(keys, at, new_keys[fresh])
+        counts = np.insert(counts, at, new_counts[fresh])
+        if sums is not None:
+            sums = np.insert(sums, at, new_sums[fresh])
+    return keys, counts, sums, bool(fresh.any())
+
+
+class CountsPredictor(Predictor):
+    """Predictor ``counts``: maximum-likelihood counts for planning, a prior for the gate.
+
+    ``prob()`` (what the gate sees) smooths eq. 1 with a prior so that it is never 0:
+
+    * ``prior="dirichlet"``: P = (n(s,a,s') + m/S) / (n(s,a) + m), a symmetric Dirichlet with total
+      pseudo-count ``m = prior_mass`` spread over the S successors;
+    * ``prior="floor"``: P = (1 - S*f) n(s,a,s')/n(s,a) + f, a mixture with the uniform law that
+      puts every successor at least at ``f = floor``.
+
+    A never-seen (s, a) gets ``unseen_pair_prob`` (default 1/S, the prior's mean) and
+    ``visits() == 0``, so a caller can tell novelty from a bad prediction. ``planning_model()`` is
+    the unsmoothed estimate (eq. 1, 2) of the seen pairs only.
+    """
+
+    kind = "counts"
+
+    class Config(ComponentConfig):
+        prior: Literal["dirichlet", "floor"] = Field(
+            "dirichlet", description="smoothing of prob(): a Dirichlet pseudo-count or a floor"
+        )
+        prior_mass: float = Field(
+            1.0, gt=0, description="dirichlet: total pseudo-count over all successors of a (s, a)"
+        )
+        floor: float = Field(1e-7, gt=0, lt=1, description="floor: the least prob() of a successor of a seen (s, a)")
+        unseen_pair_prob: float | None = Field(
+            None, gt=0, le=1, description="prob() of any s' for a never-seen (s, a); default 1/n_states"
+        )
+
+    def __init__(self, config: Config | None = None, *, n_states: int, n_actions: int, seed: int = 0) -> None:
+        super().__init__(config)
+        cfg = self.config
+        if n_states < 1 or n_actions < 1:
+            raise ValueError(f"CountsPredictor: n_states and n_actions must be >= 1, got {n_states}, {n_actions}")
+        if cfg.prior == "floor" and cfg.floor * n_states >= 1:
+            raise ValueError(f"CountsPredictor: floor * n_states = {cfg.floor * n_states} must be < 1")
+        self.n_states = int(n_states)
+        self.n_actions = int(n_actions)
+        self.seed = int(seed)
+        S = self.n_states
+        self._p_unseen = float(cfg.unseen_pair_prob) if cfg.unseen_pair_prob is not None else 1.0 / S
+        if cfg.prior == "dirichlet":
+            # P = (c + m/S) / (N + m) = c * scale(N) + offset(N)
+            self._alpha = cfg.prior_mass / S
+            self._mass = cfg.prior_mass
+        else:
+            self._floor = cfg.floor
+            self._mix = 1.0 - cfg.floor * S
+        self._log = _Log(S, self.n_actions)
+        # sorted tables: pairs keyed s*A+a, edges keyed ((s*A+a)*S+s')*2+terminal
+        self._rkey = np.zeros(0, np.int64)
+        self._rn = np.zeros(0, np.int64)
+        self._ekey = np.zeros(0, np.int64)
+        self._ecount = np.zeros(0, np.int64)
+        self._ersum = np.zeros(0, np.float64)
+        # fast path for size-1 batches: pair key -> n(s,a); (pair key)*S + s' -> n(s,a,s') over both terminal bits
+        self._n_pair: dict[int, int] = {}
+        self._n_succ: dict[int, int] = {}
+        self._model: PlanningModel | None = None
+        self._structure: tuple | None = None  # cached (row_state, row_action, indptr, next_state, terminal, deg)
+
+    # --- experience ---------------------------------------------------------------------------
+
+    def update(self, state, action, next_state, reward, terminal) -> None:
+        s = np.asarray(state, np.int64).ravel()
+        a = np.asarray(action, np.int64).ravel()
+        s2 = np.asarray(next_state, np.int64).ravel()
+        r = np.asarray(reward, np.float64).ravel()
+        t = np.asarray(terminal, bool).ravel()
+        n = len(s)
+        if not (len(a) == len(s2) == len(r) == len(t) == n):
+            raise ValueError("CountsPredictor.update: state, action, next_state, reward, terminal differ in length")
+        if n == 0:
+            return
+        S, A = self.n_states, self.n_actions
+        if s.min() < 0 or s.max() >= S or s2.min() < 0 or s2.max() >= S:
+            raise ValueError(f"CountsPredictor.update: a state is outside range({S})")
+        if a.min() < 0 or a.max() >= A:
+            raise ValueError(f"CountsPredictor.update: an action is outside range({A})")
+        if not np.all(np.isfinite(r)):
+            raise ValueError("CountsPredictor.update: rewards must be finite")
+        self._log.append(s=s, a=a, s2=s2, r=r, term=t)
+        self._add_to_tables(s, a, s2, r, t)
+
+    def _add_to_tables(self, s, a, s2, r, t) -> None:
+        S, A = self.n_states, self.n_actions
+        pair = s * A + a
+        ekey = (pair * S + s2) * 2 + t
+        uk, inv = np.unique(ekey, return_inverse=True)
+        ucount = np.bincount(inv, minlength=len(uk)).astype(np.int64)
+        usum = np.bincount(inv, weights=r, minlength=len(uk))
+        self._ekey, self._ecount, self._ersum, new_edges = _merge_counts(
+            self._ekey, self._ecount, self._ersum, uk, ucount, usum
+        )
+        upair, pcount = np.unique(pair, return_counts=True)
+        self._rkey, self._rn, _, new_rows = _merge_counts(
+            self._rkey, self._rn, None, upair, pcount.astype(np.int64), None
+        )
+        # dicts for the size-1 fast path (one entry per seen pair and per seen (pair, s'))
+        n_pair = self._n_pair
+        for k, c in zip(upair.tolist(), pcount.tolist(), strict=True):
+            n_pair[k] = n_pair.get(k, 0) + c
+        n_succ = self._n_succ
+        for k, c in zip((uk >> 1).tolist(), ucount.tolist(), strict=True):
+            n_succ[k] = n_succ.get(k, 0) + c
+        self._model = None
+        if new_edges or new_rows:
+            self._structure = None
+
+    @property
+    def n_transitions(self) -> int:
+        return self._log.n
+
+    def experience(self) -> dict[str, np.ndarray]:
+        """The stored transitions, in arrival order (read-only views)."""
+        out = {}
+        for k in ("s", "a", "s2", "r", "term"):
+            v = self._log.view(k)
+            v.flags.writeable = False
+            out[k] = v
+        return out
+
+    # --- the gate's view ------------------------------------------------------------------------
+
+    def prob(self, state, action, next_state) -> np.ndarray:
+        if len(state) <= _SMALL_BATCH:
+            return self._prob_small(np.asarray(state).tolist(), np.asarray(action).tolist(), np.asarray(next_state).tolist())
+        return self._prob_batch(np.asarray(state, np.int64), np.asarray(action, np.int64), np.asarray(next_state, np.int64))
+
+    def _smooth(self, c, n):
+        """Eq. 1 with the prior: counts c of s' out of n visits of (s, a), n > 0."""
+        if self.config.prior == "dirichlet":
+            return (c + self._alpha) / (n + self._mass)
+        return self._mix * (c / n) + self._floor
+
+    def _prob_small(self, s, a, s2) -> np.ndarray:
+        A, S = self.n_actions, self.n_states
+        n_pair, n_succ = self._n_pair, self._n_succ
+        out = np.empty(len(s))
+        for i, (si, ai, s2i) in enumerate(zip(s, a, s2, strict=True)):
+            k = si * A + ai
+            n = n_pair.get(k, 0)
+            if n == 0:
+                out[i] = self._p_unseen
+            else:
+                out[i] = self._smooth(n_succ.get(k * S + s2i, 0), n)
+        return out
+
+    def _lookup(self, keys: np.ndarray, table_keys: np.ndarray, table_vals: np.ndarray) -> np.ndarray:
+        if len(table_keys) == 0:
+            return np.zeros(len(keys), table_vals.dtype)
+        pos = np.minimum(np.searchsorted(table_keys, keys), len(table_keys) - 1)
+        return np.where(table_keys[pos] == keys, table_vals[pos], 0)
+
+    def _prob_batch(self, s, a, s2) -> np.ndarray:
+        pair = s * self.n_actions + a
+        n = self._lookup(pair, self._rkey, self._rn)
+        base = (pair * self.n_states + s2) * 2
+        c = self._lookup(base, self._ekey, self._ecount) + self._lookup(base + 1, self._ekey, self._ecount)
+        seen = n > 0
+        out = np.full(len(s), self._p_unseen)
+        out[seen] = self._smooth(c[seen].astype(np.float64), n[seen].astype(np.float64))
+        return out
+
+    def visits(self, state, action) -> np.ndarray:
+        if len(state) <= _SMALL_BATCH:
+            A, n_pair = self.n_actions, self._n_pair
+            return np.array(
+                [n_pair.get(si * A + ai, 0) for si, ai in zip(np.asarray(state).tolist(), np.asarray(action).tolist(), strict=True)],
+                dtype=np.int64,
+            )
+        pair = np.asarray(state, np.int64) * self.n_actions + np.asarray(action, np.int64)
+        return self._lookup(pair, self._rkey, self._rn)
+
+    # --- the planner's view ---------------------------------------------------------------------
+
+    def planning_model(self) -> PlanningModel:
+        """Eq. 1 and 2 over the seen pairs, rows sorted by s*A+a; cached until the next update.
+
+        The arrays of a returned model are never modified afterwards (a new update builds new
+        arrays), so a planner may keep the previous model to compare with.
+        """
+        if self._model is not None:
+            return self._model
+        S, A = self.n_states, self.n_actions
+        if self._structure is None:
+            ekey = self._ekey
+            erow = ekey // (2 * S)
+            E, K = len(ekey), len(self._rkey)
+            starts = np.flatnonzero(erow[1:] != erow[:-1]) + 1
+            indptr = np.empty(K + 1, np.int64)
+            indptr[0], indptr[-1] = 0, E
+            indptr[1:-1] = starts
+            self._structure = (
+                self._rkey // A,
+                self._rkey % A,
+                indptr,
+                (ekey >> 1) % S,
+                (ekey & 1).astype(bool),
+                np.diff(indptr),
+            )
+        row_state, row_action, indptr, next_state, terminal, deg = self._structure
+        prob = self._ecount / np.repeat(self._rn, deg)  # eq. 1
+        reward = self._ersum / self._ecount  # eq. 2
+        self._model = PlanningModel(S, A, row_state, row_action, indptr, next_state, prob, reward, terminal)
+        return self._model
+
+    # --- memory ---------------------------------------------------------------------------------
+
+    def nbytes(self) -> dict[str, int]:
+        """Bytes held, by part (numpy arrays exactly; the two fast-path dicts approximately)."""
+        import sys
+
+        tables = sum(x.nbytes for x in (self._rkey, self._rn, self._ekey, self._ecount, self._ersum))
+        dicts = sys.getsizeof(self._n_pair) + sys.getsizeof(self._n_succ) + 64 * (len(self._n_pair) + len(self._n_succ))
+        model = 0
+        if self._model is not None:
+            m = self._model
+            model = sum(x.nbytes for x in (m.row_state, m.row_action, m.indptr, m.next_state, m.prob, m.reward, m.terminal))
+        return {"log": self._log.nbytes, "log_used": self._log.n * 14, "tables": tables, "dicts": dicts, "model_cache": model}
+
+    # --- files ----------------------------------------------------------------------------------
+
+    def _arrays(self) -> dict[str, np.ndarray]:
+        out = {f"log_{k}": self._log.view(k) for k in ("s", "a", "s2", "r", "term")}
+        out.update(rkey=self._rkey, rn=self._rn, ekey=self._ekey, ecount=self._ecount, ersum=self._ersum)
+        return out
+
+    def save(self, path: Path) -> None:
+        """Write one file, atomically (a temporary file in the same folder, then a rename).
+
+        Layout (little-endian)::
+
+            0   8 bytes   magic b"MLCOUNTS"
+            8   u4        format version (1)
+            12  u4        header length H
+            16  H bytes   JSON header: n_states, n_actions, seed, config, n_transitions, data_bytes,
+                          arrays: [{name, dtype, length, offset}] (offset from the data start)
+            16+H          the arrays' raw bytes, back to back
+            end-4 u4      CRC-32 of every byte before it
+        """
+        path = Path(path)
+        arrays = self._arrays()
+        specs, offset = [], 0
+        for name, arr in arrays.items():
+            arr = np.ascontiguousarray(arr)
+            specs.append({"name": name, "dtype": arr.dtype.newbyteorder("<").str, "length": int(arr.shape[0]), "offset": offset})
+            offset += arr.nbytes
+        header = {
+            "n_states": self.n_states,
+            "n_actions": self.n_actions,
+            "seed": self.seed,
+            "config": self.config.model_dump(exclude={"kind"}),
+            "n_transitions": self.n_transitions,
+            "data_bytes": offset,
+            "arrays": specs,
+        }
+        hbytes = json.dumps(header, sort_keys=True).encode()
+        pre = MAGIC + np.array([FORMAT_VERSION, len(hbytes)], "<u4").tobytes()
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                crc = zlib.crc32(pre)
+                crc = zlib.crc32(hbytes, crc)
+                f.write(pre)
+                f.write(hbytes)
+                for arr in arrays.values():
+                    b = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<")).tobytes()
+                    crc = zlib.crc32(b, crc)
+                    f.write(b)
+                f.write(np.array([crc], "<u4").tobytes())
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    @classmethod
+    def load(cls, path: Path) -> CountsPredictor:
+        path = Path(path)
+
+        def bad(problem: str) -> ValueError:
+            return ValueError(f"{path}: not a readable counts predictor file: {problem}")
+
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise ValueError(f"{path}: cannot read: {exc}") from exc
+        if len(data) < _PREAMBLE:
+            raise bad(f"only {len(data)} bytes (truncated or empty)")
+        if data[:8] != MAGIC:
+            raise bad(f"magic {data[:8]!r} is not {MAGIC!r} (a foreign file)")
+        version, hlen = (int(x) for x in np.frombuffer(data[8:16], "<u4"))
+        if version != FORMAT_VERSION:
+            raise bad(f"format version {version}; this reader reads version {FORMAT_VERSION}")
+        if len(data) < _PREAMBLE + hlen + 4:
+            raise bad(f"{len(data)} bytes, shorter than its header says (truncated)")
+        try:
+            header = json.loads(data[_PREAMBLE : _PREAMBLE + hlen])
+            data_bytes = int(header["data_bytes"])
+        except (ValueError, KeyError, TypeError) as exc:
+            raise bad(f"the header is not valid ({exc})") from None
+        expected = _PREAMBLE + hlen + data_bytes + 4
+        if len(data) != expected:
+            kind = "truncated" if len(data) < expected else "trailing bytes"
+            raise bad(f"{len(data)} bytes, expected {expected} ({kind})")
+        crc = int(np.frombuffer(data[-4:], "<u4")[0])
+        if zlib.crc32(data[:-4]) != crc:
+            raise bad("checksum mismatch (the file is corrupted)")
+        try:
+            config = cls.Config.model_validate(header["config"])
+            pred = cls(config, n_states=int(header["n_states"]), n_actions=int(header["n_actions"]), seed=int(header["seed"]))
+            base = _PREAMBLE + hlen
+            arrays = {}
+            for spec in header["arrays"]:
+                dt = np.dtype(spec["dtype"])
+                start = base + int(spec["offset"])
+                arr = np.frombuffer(data, dt, count=int(spec["length"]), offset=start)
+                arrays[spec["name"]] = arr.astype(dt.newbyteorder("="), copy=True)
+        except Exception as exc:  # noqa: BLE001 -- any inconsistency of a file that passed the checksum
+            raise bad(f"inconsistent contents ({exc})") from None
+        pred._restore(arrays, header, bad)
+        return pred
+
+    def _restore(self, arrays: dict[str, np.ndarray], header: dict, bad) -> None:
+        names = {"log_s", "log_a", "log_s2", "log_r", "log_term", "rkey", "rn", "ekey", "ecount", "ersum"}
+        if set(arrays) != names:
+            raise bad(f"arrays {sorted(arrays)} are not {sorted(names)}")
+        n = len(arrays["log_s"])
+        if n != int(header["n_transitions"]) or any(len(arrays[k]) != n for k in names if k.startswith("log_")):
+            raise bad("the experience log's columns disagree in length")
+        rkey, rn, ekey, ecount, ersum = (arrays[k] for k in ("rkey", "rn", "ekey", "ecount", "ersum"))
+        S, A = self.n_states, self.n_actions
+        if len(rn) != len(rkey) or len(ecount) != len(ekey) or len(ersum) != len(ekey):
+            raise bad("count tables disagree in length")
+        if np.any(np.diff(rkey) <= 0) or np.any(np.diff(ekey) <= 0):
+            raise bad("count tables are not sorted")
+        if len(rkey) and (rkey[0] < 0 or rkey[-1] >= S * A):
+            raise bad("a (state, action) key is out of range")
+        if np.any(ecount <= 0) or np.any(rn <= 0):
+            raise bad("a count is not positive")
+        erow = ekey // (2 * S)
+        if not np.array_equal(np.unique(erow), rkey):
+            raise bad("edge and pair tables name different (state, action) pairs")
+        sums = np.bincount(np.searchsorted(rkey, erow), weights=ecount, minlength=len(rkey))
+        if not np.array_equal(sums.astype(np.int64), rn) or int(rn.sum()) != n:
+            raise bad("pair counts are not the sums of their edge counts and the log's length")
+        self._log.append(s=arrays["log_s"], a=arrays["log_a"], s2=arrays["log_s2"], r=arrays["log_r"], term=arrays["log_term"])
+        self._rkey, self._rn, self._ekey, self._ecount, self._ersum = rkey, rn, ekey, ecount, ersum
+        self._n_pair = dict(zip(rkey.tolist(), rn.tolist(), strict=True))
+        n_succ: dict[int, int] = {}
+        for k, c in zip((ekey >> 1).tolist(), ecount.tolist(), strict=True):
+            n_succ[k] = n_succ.get(k, 0) + c
+        self._n_succ = n_succ
