@@ -60,3 +60,26 @@ def test_oracle_gate_maps_policies_and_requests_modules():
     assert d.selected == 1 and not d.all_bad
     with pytest.raises(ValueError, match="opponent policy"):
         gate.step(GateInput(np.array([0.1, 0.1]), np.array([1, 1])))
+
+
+@pytest.mark.parametrize("gate_cls", ["bayes", "rlcd"])
+def test_other_gates_pass_the_kit(gate_cls):
+    from modlearn.gates import BayesGate, RLCDGate
+
+    cls = {"bayes": BayesGate, "rlcd": RLCDGate}[gate_cls]
+    check_gate(lambda: cls(cls.Config()))
+
+
+def test_bayes_gate_prefers_the_better_module_and_ignores_unseen_pairs():
+    from modlearn.gates import BayesGate
+
+    gate = BayesGate()
+    gate.add_module()
+    gate.add_module()
+    gate.begin_trial()
+    for _ in range(10):  # module 1 has never seen these pairs: no evidence either way
+        d = gate.step(GateInput(prob=np.array([0.6, 1e-5]), visits=np.array([9, 0])))
+    assert d.selected == 0 and not d.all_bad
+    for _ in range(20):
+        d = gate.step(GateInput(prob=np.array([0.01, 0.7]), visits=np.array([9, 9])))
+    assert d.selected == 1 and not d.all_bad

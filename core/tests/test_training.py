@@ -5,7 +5,6 @@ import sys
 
 import yaml
 from conftest import TOY_CONFIG
-
 from modlearn.analysis import summarize_run
 from modlearn.config import validate_config
 from modlearn.training import Schedule, evaluate, read_metrics, train

@@ -121,33 +121,43 @@ def _node_line(root: yaml.Node | None, loc: tuple[Any, ...]) -> int | None:
     return line
 
 
-def _model_at(model: Any, loc: tuple[Any, ...]) -> Any:
-    """The pydantic model class that holds the last key of ``loc``, if it can be found."""
+def _members(annotation: Any) -> list[type[BaseModel]]:
+    """The pydantic models inside an annotation (through Annotated, Union, list, tuple)."""
     import typing
 
+    found, stack = [], [annotation]
+    while stack:
+        t = stack.pop()
+        args = typing.get_args(t)
+        if args and typing.get_origin(t) is not None:
+            stack.extend(reversed(args))
+        elif isinstance(t, type) and issubclass(t, BaseModel):
+            found.append(t)
+    return found
+
+
+def _model_at(model: Any, loc: tuple[Any, ...]) -> Any:
+    """The pydantic model class that holds the last key of ``loc``, if it can be found."""
     current = model
-    for key in loc[:-1]:
+    keys = list(loc[:-1])
+    i = 0
+    while i < len(keys):
+        key = keys[i]
+        i += 1
         if isinstance(key, int):
             continue
         fields = getattr(current, "model_fields", None)
-        if fields is None:
+        if fields is None or key not in fields:
             return None
-        if key not in fields:  # a discriminator tag: pick that member of the union
-            continue
-        ann = fields[key].annotation
-        candidates = [ann]
-        while candidates:
-            t = candidates.pop()
-            origin = typing.get_origin(t)
-            if origin is Annotated:
-                candidates.append(typing.get_args(t)[0])
-            elif origin in (Union, list, tuple) or str(origin) == "types.UnionType":
-                candidates.extend(typing.get_args(t))
-            elif isinstance(t, type) and issubclass(t, BaseModel):
-                current = t
-                break
-        else:
+        members = _members(fields[key].annotation)
+        if not members:
             return None
+        current = members[0]
+        if len(members) > 1 and i < len(keys):
+            tagged = [m for m in members if "kind" in m.model_fields and m.model_fields["kind"].default == keys[i]]
+            if tagged:
+                current = tagged[0]
+                i += 1  # the discriminator tag is not a field
     return current
 
 

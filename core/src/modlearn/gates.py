@@ -1,6 +1,8 @@
 """The core's built-in gates, registered through the same entry point as any plugin.
 
 * ``paper``  -- section 3.3: g_i = prod_t exp(lambda p_i^t) over the last T transitions.
+* ``bayes``  -- a Bayesian mode filter with a sticky prior and an explicit "new module" hypothesis.
+* ``rlcd``   -- RL-CD's model-quality trace with a creation threshold (Silva et al., ICML 2006).
 * ``oracle`` -- the module is chosen by the true opponent policy (an upper-bound baseline).
 
 """
@@ -90,6 +92,177 @@ class PaperGate(Gate):
         self.n_modules = int(state.get("n_modules", self.n_modules))
 
 
+class BayesGateConfig(ComponentConfig):
+    stay: float = Field(
+        0.999, gt=0, lt=1, description="within a trial, P(the active module stays the same) per step"
+    )
+    new_prior: float = Field(
+        0.01, gt=0, lt=1, description="prior probability, at a trial's start, that no module fits this trial"
+    )
+    new_fit: float = Field(
+        0.5,
+        gt=0,
+        le=1,
+        description="how well a module fitted to the new situation is expected to predict, as a fraction "
+        "of the typical probability the selected module gives (learned online)",
+    )
+    decide: float = Field(0.95, gt=0.5, lt=1, description="posterior of 'new' above which a module is added")
+    min_visits: int = Field(2, ge=1, description="a step is evidence about a module if it saw (s, a) this often")
+    min_evidence: int = Field(5, ge=1, description="evidence steps in the trial before a module may be added")
+    floor: float = Field(1e-6, gt=0, lt=1, description="lower bound of a transition's probability")
+
+
+class BayesGate(Gate):
+    """A Bayesian filter over which module generated the transitions, plus a "new" hypothesis.
+
+    Hypotheses: h = 1..M (module i is the right model of this trial) and h = new (none is).
+    At a trial's start the prior is the modules' share of past trials (Dirichlet counts), with
+    ``new_prior`` for "new"; the opponent keeps its policy within a trial, so the hypothesis
+    sticks (``stay``). Each transition multiplies in its likelihood:
+
+    * module i: its posterior predictive p_i(s'|s,a) when it has seen (s, a) (``min_visits``),
+      otherwise the reference likelihood below (an unseen state is no evidence either way);
+    * new: the reference likelihood q = new_fit * exp(mean log p of the selected module on its
+      confident steps), i.e. how well a module predicts when it is the right one.
+
+    The selected module is the most probable module; a new module is asked for when the
+    posterior of "new" exceeds ``decide`` -- a likelihood-ratio test, not a threshold on p.
+    """
+
+    kind: ClassVar[str] = "bayes"
+    Config = BayesGateConfig
+
+    def __init__(self, config: BayesGateConfig | None = None, *, seed: int = 0, **_: Any) -> None:
+        super().__init__(config)
+        self.n_modules = 0
+        self._trials: list[float] = []  # per-module count of trials it ended as the selected one
+        self._log_post = np.zeros(1)  # modules..., new
+        self._typical_log_p = float(np.log(0.3))
+        self._evidence = 0
+        self._selected = 0
+
+    def _prior(self) -> np.ndarray:
+        c = self.config
+        if self.n_modules == 0:
+            return np.array([1.0])
+        share = (np.array(self._trials) + 1.0) / (np.sum(self._trials) + self.n_modules)
+        return np.append(share * (1 - c.new_prior), c.new_prior)
+
+    def begin_trial(self) -> None:
+        if self.n_modules and self._evidence:
+            self._trials[self._selected] += 1
+        self._log_post = np.log(self._prior())
+        self._evidence = 0
+
+    def add_module(self) -> None:
+        self.n_modules += 1
+        self._trials.append(0.0)
+        # the new module takes over the "new" hypothesis' belief
+        old = np.exp(self._log_post - self._log_post.max())
+        old = old / old.sum()
+        post = np.append(old, 0.0) if self.n_modules > 1 else np.array([1.0, 0.0])
+        if self.n_modules > 1:
+            post[-2], post[-1] = old[-1], self.config.new_prior
+            post = post / post.sum()
+        self._log_post = np.log(np.maximum(post, 1e-300))
+        self._selected = self.n_modules - 1 if self.n_modules > 1 else 0
+
+    def current(self) -> int:
+        return self._selected
+
+    def step(self, observation: GateInput) -> GateDecision:
+        c = self.config
+        p = np.maximum(np.asarray(observation.prob, dtype=float), c.floor)
+        seen = np.asarray(observation.visits) >= c.min_visits
+        log_q = self._typical_log_p + np.log(c.new_fit)
+        log_lik = np.append(np.where(seen, np.log(p), log_q), log_q)
+        # sticky transition between hypotheses, then the likelihood (a forward-algorithm step)
+        post = np.exp(self._log_post - self._log_post.max())
+        post /= post.sum()
+        k = len(post)
+        moved = post * c.stay + (1 - c.stay) * (1 - post) / max(k - 1, 1)
+        self._log_post = np.log(np.maximum(moved, 1e-300)) + log_lik
+        self._log_post -= self._log_post.max()
+        if seen.any():
+            self._evidence += 1
+        mods = self._log_post[:-1]
+        self._selected = int(np.argmax(mods))
+        post = np.exp(self._log_post)
+        post /= post.sum()
+        if seen[self._selected] and post[self._selected] > c.decide:
+            self._typical_log_p += 0.01 * (float(np.log(p[self._selected])) - self._typical_log_p)
+        all_bad = bool(post[-1] > c.decide and self._evidence >= c.min_evidence)
+        return GateDecision(self._selected, all_bad, post[:-1])
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"selected": self._selected, "trials": list(self._trials), "typical_log_p": self._typical_log_p,
+                "n_modules": self.n_modules}  # fmt: skip
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self._selected = int(state["selected"])
+        self._trials = [float(x) for x in state["trials"]]
+        self._typical_log_p = float(state["typical_log_p"])
+        self.n_modules = int(state["n_modules"])
+        self._log_post = np.log(self._prior())
+
+
+class RLCDGateConfig(ComponentConfig):
+    rho: float = Field(0.1, gt=0, le=1, description="learning rate of the quality trace E_m")
+    e_min: float = Field(-0.2, ge=-1, le=1, description="create a module when every E_m is below this")
+    n_confident: int = Field(5, ge=1, description="visits of (s, a) at which a model is fully confident")
+    min_visits: int = Field(2, ge=1, description="a step is evidence about a module if it saw (s, a) this often")
+
+
+class RLCDGate(Gate):
+    """RL-CD's context detection (Silva, Basso, Bazzan, Engel, ICML 2006), for discrete models.
+
+    Each model's instantaneous quality is e_m = c_m (2 p_m(s'|s,a) - 1), with confidence
+    c_m = min(1, N_m(s, a) / n_confident) (0 for unseen pairs); the trace is
+    E_m <- E_m + rho (e_m - E_m). The module with the highest E_m is selected; when every E_m is
+    below ``e_min``, a new model is created.
+    """
+
+    kind: ClassVar[str] = "rlcd"
+    Config = RLCDGateConfig
+
+    def __init__(self, config: RLCDGateConfig | None = None, *, seed: int = 0, **_: Any) -> None:
+        super().__init__(config)
+        self.n_modules = 0
+        self._quality = np.zeros(0)
+        self._selected = 0
+
+    def begin_trial(self) -> None:
+        pass
+
+    def add_module(self) -> None:
+        self.n_modules += 1
+        self._quality = np.append(self._quality, 0.0)
+        self._selected = self.n_modules - 1
+
+    def current(self) -> int:
+        return self._selected
+
+    def step(self, observation: GateInput) -> GateDecision:
+        c = self.config
+        visits = np.asarray(observation.visits, dtype=float)
+        conf = np.where(visits >= c.min_visits, np.minimum(1.0, visits / c.n_confident), 0.0)
+        e = conf * (2 * np.asarray(observation.prob, dtype=float) - 1)
+        self._quality += c.rho * (e - self._quality) * (conf > 0)  # only evidence moves the trace
+        best = int(np.argmax(self._quality))
+        if self._quality[best] > self._quality[self._selected] + 1e-12:
+            self._selected = best
+        all_bad = bool(np.all(self._quality < c.e_min))
+        return GateDecision(self._selected, all_bad, self._quality.copy())
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"selected": self._selected, "quality": self._quality.tolist(), "n_modules": self.n_modules}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self._selected = int(state["selected"])
+        self._quality = np.array(state["quality"], dtype=float)
+        self.n_modules = int(state["n_modules"])
+
+
 class OracleGateConfig(ComponentConfig):
     pass
 
@@ -149,4 +322,6 @@ class OracleGate(Gate):
 @hookimpl
 def modlearn_register_components(registry: Any) -> None:
     registry.add(PaperGate)
+    registry.add(BayesGate)
+    registry.add(RLCDGate)
     registry.add(OracleGate)
