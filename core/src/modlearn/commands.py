@@ -22,6 +22,9 @@ def train_command(
     resume: Annotated[Path | None, typer.Option("--resume", help="continue the run in this directory")] = None,
     run_dir: Annotated[Path | None, typer.Option("--run-dir", help="write the run here instead of a new folder")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="no progress bar")] = False,
+    max_trials: Annotated[
+        int | None, typer.Option("--max-trials", help="stop after this many trials (resume later to finish)")
+    ] = None,
 ) -> None:
     """Train the modular learner in simulation per CONFIG."""
     from modlearn.training import read_metrics, train
@@ -56,7 +59,8 @@ def train_command(
                             info=f"success(50) {rate:.2f}  modules {rec['modules']}  {rec['opponent']}")  # fmt: skip
 
         try:
-            run = train(cfg, run_dir=target, resume=resume is not None, plugins=plugins, on_trial=on_trial)
+            run = train(cfg, run_dir=target, resume=resume is not None, plugins=plugins, on_trial=on_trial,
+                        stop_after=max_trials)  # fmt: skip
         except ConfigError as exc:
             fail(str(exc))
         except ValueError as exc:
