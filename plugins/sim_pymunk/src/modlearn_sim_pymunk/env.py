@@ -219,11 +219,9 @@ class PassingEnv(Environment, gym.Env):
         self.time = view.time = self.frames * dt
         self._read()
         self.outcome = self._judge()
-        if self.outcome is Outcome.NONE:
-            self._maybe_kick()
-            if self.frames >= cfg.max_frames:
-                self.outcome = Outcome.TIMEOUT
-        self.state = self._compute_state()
+        self.state = self._compute_state(kick=self.outcome is Outcome.NONE and self.time >= self._next_kick)
+        if self.outcome is Outcome.NONE and self.frames >= cfg.max_frames:
+            self.outcome = Outcome.TIMEOUT
 
     def _read(self) -> None:
         """Copy the bodies' poses into the world view (one read of each per frame)."""
@@ -240,19 +238,19 @@ class PassingEnv(Environment, gym.Env):
     def _judge(self) -> Outcome:
         world, view, cfg = self.world, self.view, self.config
         assert world is not None and view is not None
-        if world.touched_opponent:
+        if world.events.touched_opponent:
             return Outcome.INTERCEPTED
         bx, by = view.ball
         rr = cfg.reception_radius
         (lx, ly), (rx, ry) = cfg.teammate_left, cfg.teammate_right
-        if world.touched_mate == 1 or (bx - lx) ** 2 + (by - ly) ** 2 <= rr * rr:
+        if world.events.touched_mate == 1 or (bx - lx) ** 2 + (by - ly) ** 2 <= rr * rr:
             return Outcome.SUCCESS_LEFT
-        if world.touched_mate == 2 or (bx - rx) ** 2 + (by - ry) ** 2 <= rr * rr:
+        if world.events.touched_mate == 2 or (bx - rx) ** 2 + (by - ry) ** 2 <= rr * rr:
             return Outcome.SUCCESS_RIGHT
         if not (0.0 <= bx <= cfg.field_width and 0.0 <= by <= cfg.field_length):
             return Outcome.OUT_OF_BOUNDS
         if view.kicked:
-            if world.hit_wall:
+            if world.events.hit_wall:
                 return Outcome.OUT_OF_BOUNDS
             vx, vy = view.ball_velocity
             if vx * vx + vy * vy < cfg.ball_stop_speed**2:
@@ -265,24 +263,20 @@ class PassingEnv(Environment, gym.Env):
         near = cfg.contact_distance - 0.02
         return near <= forward <= cfg.contact_distance + cfg.kick_depth and abs(left) <= cfg.kick_half_width
 
-    def _maybe_kick(self) -> None:
+    def _kick(self) -> None:
         view, world, cfg = self.view, self.world, self.config
         assert view is not None and world is not None
-        if self.time < self._next_kick:
-            return
-        px, py, th = view.passer
-        dx, dy = view.ball[0] - px, view.ball[1] - py
-        c, s = math.cos(th), math.sin(th)
-        if self.in_kick_region(c * dx + s * dy, -s * dx + c * dy):
-            world.kick(th, cfg.kick_speed)
-            world.hit_wall = False
-            view.kicked = True
-            self.kicks += 1
-            self._next_kick = self.time + cfg.kick_cooldown
-            view.ball_velocity[0], view.ball_velocity[1] = world.ball.velocity
+        world.kick(view.passer[2], cfg.kick_speed)
+        world.events.hit_wall = False
+        view.kicked = True
+        self.kicks += 1
+        self._next_kick = self.time + cfg.kick_cooldown
+        view.ball_velocity[0], view.ball_velocity[1] = world.ball.velocity
 
-    def _compute_state(self) -> int:
-        """The discrete state of the current frame (inlined :mod:`.spaces` arithmetic)."""
+    def _compute_state(self, kick: bool = False) -> int:
+        """The discrete state of the current frame (inlined :mod:`.spaces` arithmetic); with
+        ``kick``, first fire the kicker if the ball is in the kick region (the kick changes the
+        ball's velocity, not its position, so the state is the same either way)."""
         view, cfg = self.view, self.config
         assert view is not None
         px, py, th = view.passer
@@ -290,6 +284,8 @@ class PassingEnv(Environment, gym.Env):
         dx, dy = bx - px, by - py
         c, s = math.cos(th), math.sin(th)
         fwd, left = c * dx + s * dy, -s * dx + c * dy
+        if kick and self.in_kick_region(fwd, left):
+            self._kick()
         k = 1.0 / (math.hypot(dx, dy) + cfg.mirror_d0)
         col = int((1.0 - left * k) * _GRID_HALF)
         row = int((1.0 - fwd * k) * _GRID_HALF)

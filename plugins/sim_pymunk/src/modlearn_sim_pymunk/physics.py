@@ -67,18 +67,38 @@ class Robot:
         gear.max_force = cfg.drive_force_factor * moment * angular_accel
         space.add(self.body, self.shape, self.control, pivot, gear)
 
+        self._command = (0.0, 0.0, 0.0)
+
     def drive(self, vx: float, vy: float, omega: float) -> None:
         """Motor command: world-frame velocity and angular velocity to follow."""
-        self.control.velocity = (vx, vy)
-        self.control.angular_velocity = omega
+        if (vx, vy, omega) != self._command:
+            self._command = (vx, vy, omega)
+            self.control.velocity = (vx, vy)
+            self.control.angular_velocity = omega
+
+
+class ContactEvents:
+    """Latches set by the collision handlers when the ball begins touching something:
+    ``touched_opponent``, ``hit_wall`` and ``touched_mate`` (0 none, 1 left, 2 right). It holds
+    no reference to the space, so a finished world is freed without the cycle collector."""
+
+    def __init__(self) -> None:
+        self.touched_opponent = False
+        self.hit_wall = False
+        self.touched_mate = 0
+
+    def on_opponent(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        self.touched_opponent = True
+
+    def on_wall(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        self.hit_wall = True
+
+    def on_mate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: int) -> None:
+        self.touched_mate = self.touched_mate or data
 
 
 class World:
-    """The bodies of one trial in a fresh :class:`pymunk.Space`, plus contact events.
-
-    ``touched_opponent``, ``hit_wall`` and ``touched_mate`` (0 none, 1 left, 2 right) latch when
-    the ball begins touching the opponent, a wall or a teammate.
-    """
+    """The bodies of one trial in a fresh :class:`pymunk.Space`, and its :class:`ContactEvents`."""
 
     def __init__(self, cfg: PassingConfig, passer: Pose, ball: Point, opponent: Pose) -> None:
         self.cfg = cfg
@@ -112,24 +132,13 @@ class World:
         ball_shape.collision_type = BALL
         space.add(self.ball, ball_shape)
 
-        self.touched_opponent = False
-        self.hit_wall = False
-        self.touched_mate = 0
-        space.on_collision(BALL, OPPONENT, begin=self._on_opponent)
-        space.on_collision(BALL, WALL, begin=self._on_wall)
-        space.on_collision(BALL, MATE_LEFT, begin=self._on_mate, data=1)
-        space.on_collision(BALL, MATE_RIGHT, begin=self._on_mate, data=2)
+        self.events = events = ContactEvents()
+        space.on_collision(BALL, OPPONENT, begin=events.on_opponent)
+        space.on_collision(BALL, WALL, begin=events.on_wall)
+        space.on_collision(BALL, MATE_LEFT, begin=events.on_mate, data=1)
+        space.on_collision(BALL, MATE_RIGHT, begin=events.on_mate, data=2)
         self.dt = cfg.substep_dt
         self.substeps = cfg.substeps
-
-    def _on_opponent(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
-        self.touched_opponent = True
-
-    def _on_wall(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
-        self.hit_wall = True
-
-    def _on_mate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: int) -> None:
-        self.touched_mate = self.touched_mate or data
 
     def step_frame(self) -> None:
         """Advance one camera frame (``substeps`` physics steps)."""

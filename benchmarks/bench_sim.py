@@ -1,0 +1,79 @@
+"""Speed of the pymunk passing environment against a bare pymunk loop of the same world.
+
+The full environment runs control steps with random actions, one camera frame per step
+(``hold_action`` off): passer command, opponent policy, ``substeps`` physics steps, contact
+events, outcome, kicker and the discrete state, and a reset whenever a trial ends. The bare loop
+steps the same world (the same bodies, joints, ball velocity function and collision handlers,
+built by the same code, robots driven at a constant command and the ball rolling) with the
+same substeps and nothing else. The last line is one JSON object.
+
+    python benchmarks/bench_sim.py [--frames 100000] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from modlearn_sim_pymunk import PassingEnv
+from modlearn_sim_pymunk.physics import World
+
+
+def env_rate(frames: int, seed: int) -> tuple[float, int]:
+    env = PassingEnv(hold_action=False)
+    actions = np.random.default_rng(seed).integers(0, env.n_actions, size=frames).tolist()
+    policies = env.opponent_policies
+    trials = 1
+    env.reset(seed=seed, options={"opponent_policy": policies[0]})
+    t0 = time.perf_counter()
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset(seed=seed + trials, options={"opponent_policy": policies[trials % len(policies)]})
+            trials += 1
+    return frames / (time.perf_counter() - t0), trials
+
+
+def bare_rate(frames: int) -> float:
+    cfg = PassingEnv.Config()
+    world = World(cfg, cfg.passer_start, cfg.ball_start, cfg.opponent_start)
+    world.ball.velocity = (0.3, 1.0)  # rolling, so the ball's velocity function works as in a trial
+    world.passer.drive(0.4, 0.3, 0.5)  # robots under way (their joints and contacts work too)
+    world.opponent.drive(-0.3, -0.4, -0.5)
+    step, dt, n = world.space.step, cfg.substep_dt, cfg.substeps
+    t0 = time.perf_counter()
+    for _ in range(frames):
+        for _ in range(n):
+            step(dt)
+    return frames / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=100_000)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    env_best, bare_best, trials = 0.0, 0.0, 0
+    for r in range(args.repeats):
+        rate, trials = env_rate(args.frames, seed=r)
+        env_best = max(env_best, rate)
+        bare_best = max(bare_best, bare_rate(args.frames))
+        print(f"repeat {r}: env {rate:,.0f} steps/s ({trials} trials), bare {bare_best:,.0f} steps/s")
+    cfg = PassingEnv.Config()
+    result = {
+        "env_steps_per_s": round(env_best),
+        "bare_steps_per_s": round(bare_best),
+        "ratio": round(env_best / bare_best, 3),
+        "env_us_per_step": round(1e6 / env_best, 2),
+        "substeps": cfg.substeps,
+        "frame_dt": cfg.frame_dt,
+        "trials": trials,
+    }
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

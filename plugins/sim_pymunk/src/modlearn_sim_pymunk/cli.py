@@ -1,0 +1,52 @@
+"""``modlearn sim render`` and ``modlearn sim record``: pictures of the passing task."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def make_app() -> typer.Typer:
+    """The ``sim`` command group."""
+    app = typer.Typer(help="The pymunk 3-on-1 passing task: pictures and videos.", no_args_is_help=True)
+
+    @app.command()
+    def render(
+        out: Path = typer.Option(Path("passing.png"), help="PNG file to write"),
+        opponent: str = typer.Option("block_left", help="opponent policy"),
+        seed: int = typer.Option(0),
+        frames: int = typer.Option(0, help="camera frames to play (scripted pass to the free side) first"),
+    ) -> None:
+        """Write a PNG of the top view and the passer's omni-camera image."""
+        from modlearn_sim_pymunk.env import PassingEnv
+        from modlearn_sim_pymunk.render import render_frame, save_png
+        from modlearn_sim_pymunk.scripted import ScriptedPasser
+
+        env = PassingEnv(hold_action=False)
+        env.reset(seed=seed, options={"opponent_policy": opponent})
+        passer = ScriptedPasser("right" if opponent == "block_left" else "left")
+        for _ in range(frames):
+            _, _, term, trunc, _ = env.step(passer.act(env))
+            if term or trunc:
+                break
+        typer.echo(save_png(render_frame(env), out))
+
+    @app.command()
+    def record(
+        out: Path = typer.Option(Path("passing.gif"), help=".gif or .mp4 file to write"),
+        opponent: str = typer.Option("block_left", help="opponent policy"),
+        side: str = typer.Option("", help="teammate the scripted passer aims at (default: the free side)"),
+        seed: int = typer.Option(0),
+    ) -> None:
+        """Record one trial of the scripted passer as a gif or mp4."""
+        from modlearn_sim_pymunk.env import PassingEnv
+        from modlearn_sim_pymunk.render import record_trial
+        from modlearn_sim_pymunk.scripted import ScriptedPasser
+
+        env = PassingEnv(hold_action=False)
+        passer = ScriptedPasser(side or ("right" if opponent == "block_left" else "left"))
+        path, outcome = record_trial(env, passer.act, out, seed=seed, opponent_policy=opponent)
+        typer.echo(f"{path}: {outcome.name}")
+
+    return app

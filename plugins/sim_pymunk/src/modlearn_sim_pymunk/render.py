@@ -1,0 +1,179 @@
+"""Pictures of a trial drawn with numpy: the top view and the passer's omni-camera image
+(paper Fig. 3), PNG frames and a gif/mp4 of a whole trial."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from modlearn_sim_pymunk.spaces import GRID, image_point
+
+if TYPE_CHECKING:
+    from modlearn_sim_pymunk.env import PassingEnv
+
+Color = tuple[int, int, int]
+FIELD: Color = (40, 120, 50)
+WALL: Color = (230, 230, 230)
+PASSER: Color = (250, 210, 40)
+OPPONENT: Color = (40, 90, 230)
+TEAMMATE: Color = (230, 60, 200)
+MATE_MARK: Color = (230, 60, 200)
+BALL: Color = (255, 130, 0)
+KICK: Color = (120, 200, 120)
+ZONE: Color = (70, 150, 80)
+
+
+def disc(img: np.ndarray, cx: float, cy: float, radius: float, color: Color) -> None:
+    """Fill a disc (pixel coordinates, ``cy`` down) into ``img``."""
+    h, w = img.shape[:2]
+    x0, x1 = max(int(cx - radius), 0), min(int(cx + radius) + 2, w)
+    y0, y1 = max(int(cy - radius), 0), min(int(cy + radius) + 2, h)
+    if x0 >= x1 or y0 >= y1:
+        return
+    yy, xx = np.ogrid[y0:y1, x0:x1]
+    mask = (xx - cx) ** 2 + (yy - cy) ** 2 <= radius * radius
+    img[y0:y1, x0:x1][mask] = color
+
+
+def line(img: np.ndarray, x0: float, y0: float, x1: float, y1: float, color: Color, width: float = 1.0) -> None:
+    """Draw a line as a row of small discs."""
+    n = int(max(abs(x1 - x0), abs(y1 - y0))) + 1
+    for t in np.linspace(0.0, 1.0, n):
+        disc(img, x0 + t * (x1 - x0), y0 + t * (y1 - y0), width, color)
+
+
+def polygon(img: np.ndarray, pts: list[tuple[float, float]], color: Color) -> None:
+    """Fill a convex polygon (pixel coordinates, counter-clockwise or clockwise)."""
+    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+    h, w = img.shape[:2]
+    x0, x1 = max(int(min(xs)), 0), min(int(max(xs)) + 2, w)
+    y0, y1 = max(int(min(ys)), 0), min(int(max(ys)) + 2, h)
+    if x0 >= x1 or y0 >= y1:
+        return
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    inside_pos = np.ones(xx.shape, bool)
+    inside_neg = np.ones(xx.shape, bool)
+    for (ax, ay), (bx, by) in zip(pts, pts[1:] + pts[:1], strict=True):
+        cross = (bx - ax) * (yy - ay) - (by - ay) * (xx - ax)
+        inside_pos &= cross >= 0
+        inside_neg &= cross <= 0
+    img[y0:y1, x0:x1][inside_pos | inside_neg] = color
+
+
+def top_view(env: PassingEnv, scale: float = 80.0) -> np.ndarray:
+    """The field from above (far end at the top): robots with heading ticks, reception zones,
+    the passer's kick region and the ball."""
+    cfg, view = env.config, env.view
+    assert view is not None, "reset() the environment first"
+    margin = 6
+    w, h = int(cfg.field_width * scale) + 2 * margin, int(cfg.field_length * scale) + 2 * margin
+    img = np.empty((h, w, 3), np.uint8)
+    img[:] = WALL
+    img[margin : h - margin, margin : w - margin] = FIELD
+
+    def px(x: float, y: float) -> tuple[float, float]:
+        return margin + x * scale, h - margin - y * scale
+
+    for mx, my in (cfg.teammate_left, cfg.teammate_right):
+        disc(img, *px(mx, my), cfg.reception_radius * scale, ZONE)
+    x, y, th = view.passer
+    c, s = math.cos(th), math.sin(th)
+    near, far, hw = cfg.contact_distance - 0.02, cfg.contact_distance + cfg.kick_depth, cfg.kick_half_width
+    corners = [(near, -hw), (far, -hw), (far, hw), (near, hw)]
+    polygon(img, [px(x + c * f - s * lft, y + s * f + c * lft) for f, lft in corners], KICK)
+    robots = [(view.passer, PASSER), (view.opponent, OPPONENT)]
+    robots += [((mx, my, math.pi / 2), TEAMMATE) for mx, my in (cfg.teammate_left, cfg.teammate_right)]
+    for (rx, ry, rth), color in robots:
+        cx, cy = px(rx, ry)
+        disc(img, cx, cy, cfg.robot_radius * scale, color)
+        hx, hy = px(rx + cfg.robot_radius * math.cos(rth), ry + cfg.robot_radius * math.sin(rth))
+        line(img, cx, cy, hx, hy, (20, 20, 20), 1.5)
+    disc(img, *px(*view.ball), cfg.ball_radius * scale, BALL)
+    return img
+
+
+def omni_view(env: PassingEnv, size: int = 240) -> np.ndarray:
+    """The passer's omni-directional camera image: the mirror's disc (ahead is up), the 11 x 11
+    state grid, and the ball, opponent and teammates as blobs at their projected positions and
+    sizes (``r = d / (d + d0)``)."""
+    cfg, view = env.config, env.view
+    assert view is not None, "reset() the environment first"
+    img = np.zeros((size, size, 3), np.uint8)
+    half = size / 2
+    disc(img, half, half, half - 1, (70, 70, 70))
+    for k in range(1, GRID):
+        p = int(k * size / GRID)
+        img[:, p] = np.maximum(img[:, p], 100)
+        img[p, :] = np.maximum(img[p, :], 100)
+    px, py, th = view.passer
+    c, s = math.cos(th), math.sin(th)
+    d0 = cfg.mirror_d0
+
+    def blob(x: float, y: float, radius: float, color: Color) -> None:
+        dx, dy = x - px, y - py
+        fwd, left = c * dx + s * dy, -s * dx + c * dy
+        u, v = image_point(fwd, left, d0)
+        d = math.hypot(fwd, left)
+        apparent = (d + radius) / (d + radius + d0) - max(d - radius, 0.0) / (max(d - radius, 0.0) + d0)
+        disc(img, half + u * half, half - v * half, max(3.0, apparent * half), color)
+
+    for mx, my in (cfg.teammate_left, cfg.teammate_right):
+        blob(mx, my, cfg.robot_radius, MATE_MARK)
+    blob(view.opponent[0], view.opponent[1], cfg.robot_radius, OPPONENT)
+    blob(view.ball[0], view.ball[1], cfg.ball_radius, BALL)
+    disc(img, half, half, cfg.robot_radius / (cfg.robot_radius + d0) * half, (20, 20, 20))  # the robot itself
+    return img
+
+
+def render_frame(env: PassingEnv) -> np.ndarray:
+    """Top view and omni image side by side."""
+    top = top_view(env)
+    omni = omni_view(env, size=min(240, top.shape[0]))
+    out = np.zeros((top.shape[0], top.shape[1] + omni.shape[1] + 8, 3), np.uint8)
+    out[:, : top.shape[1]] = top
+    out[: omni.shape[0], top.shape[1] + 8 :] = omni
+    return out
+
+
+def save_png(frame: np.ndarray, path: str | Path) -> Path:
+    """Write one frame as PNG."""
+    import imageio.v3 as iio
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    iio.imwrite(path, frame)
+    return path
+
+
+def record_trial(env: PassingEnv, act: Callable[[PassingEnv], int], path: str | Path, *, seed: int = 0,
+                 opponent_policy: str | None = None, every: int = 1) -> tuple[Path, object]:  # fmt: skip
+    """Play one trial with ``act(env) -> action`` and write it to ``path`` (``.gif`` or
+    ``.mp4``; mp4 needs imageio-ffmpeg). Every ``every``-th frame is kept. Returns the path and
+    the trial's outcome."""
+    import imageio.v2 as imageio
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    options = {"opponent_policy": opponent_policy} if opponent_policy else None
+    env.reset(seed=seed, options=options)
+    frames = [render_frame(env)]
+    n = 0
+    while True:
+        _, _, term, trunc, info = env.step(act(env))
+        n += 1
+        if n % every == 0 or term or trunc:
+            frames.append(render_frame(env))
+        if term or trunc:
+            break
+    fps = env.metadata["render_fps"] / every
+    if path.suffix == ".mp4":
+        h, w = frames[0].shape[:2]
+        pad = [(0, (-h) % 16), (0, (-w) % 16), (0, 0)]
+        imageio.mimsave(path, [np.pad(f, pad) for f in frames], fps=fps, macro_block_size=16)
+    else:
+        imageio.mimsave(path, frames, duration=1000 / fps, loop=0)
+    return path, info["outcome"]
