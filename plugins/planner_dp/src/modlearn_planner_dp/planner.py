@@ -6,7 +6,7 @@ The sum runs over the model's edges only; a terminal edge contributes its reward
 value. A pair that is not a row of the model is *unknown* and worth a constant: ``unknown_value``
 (default 0) or, with ``unknown="optimistic"``, R-max style ``r_max / (1 - gamma)``.
 
-Solving: Gauss-Seidel sweeps until the largest change of V in a sweep is at most
+Solving: synchronous value-iteration sweeps until the largest change of V in a sweep is at most
 ``theta = tol (1 - gamma) / gamma``, which bounds the error of V by ``tol`` (sup norm). After the
 first solve, ``plan`` warm-starts from the previous V; with ``replan="incremental"`` it then backs
 up only the states whose successors moved by more than theta (work-list value iteration, the
@@ -66,8 +66,8 @@ class CompactModel:
     def __init__(self, model: PlanningModel) -> None:
         rs, ra, indptr, nxt, prob, rew, term = sorted_rows(model)
         k = _kernels()
-        (self.state_ptr, self.active, self.has_unknown, self.rbar, self.sptr, self.succ, self.sp,
-         self.pred_ptr, self.pred) = k.build(
+        (self.state_ptr, self.active, self.has_unknown, self.state_rows, self.bounds, self.gdeg, self.g_rbar,
+         self.g_state, self.g_eptr, self.g_succ, self.g_sp, self.pred_ptr, self.pred) = k.build(
             model.n_states, model.n_actions, np.ascontiguousarray(rs, np.int64), np.ascontiguousarray(indptr, np.int64),
             np.ascontiguousarray(nxt, np.int64), np.ascontiguousarray(prob, np.float64),
             np.ascontiguousarray(rew, np.float64), np.ascontiguousarray(term, np.bool_),
@@ -75,7 +75,12 @@ class CompactModel:
         self.row_action = np.ascontiguousarray(ra, np.int64)
 
     def sweep_args(self):
-        return (self.active, self.state_ptr, self.has_unknown, self.rbar, self.sptr, self.succ, self.sp)
+        """The arrays of one sweep, in the order of ``kernels.sweep``."""
+        return (self.active, self.has_unknown, self.bounds, self.gdeg, self.g_rbar, self.g_state, self.g_succ, self.g_sp)
+
+    def backup_args(self):
+        """The extra arrays of single-state backups and the reverse index (``kernels.incremental``)."""
+        return (self.state_ptr, self.state_rows, self.g_eptr, self.pred_ptr, self.pred)
 
     @property
     def sweep_nbytes(self) -> int:
@@ -90,7 +95,7 @@ class DPPlanner(Planner):
     class Config(ComponentConfig):
         gamma: float = Field(0.9, ge=0.0, lt=1.0, description="discount rate of eq. 3")
         tol: float = Field(1e-4, gt=0, description="bound on the error of V (sup norm) at convergence")
-        max_sweeps: int = Field(10_000, ge=1, description="cap on Gauss-Seidel sweeps per plan()")
+        max_sweeps: int = Field(10_000, ge=1, description="cap on value-iteration sweeps per plan()")
         replan: Literal["incremental", "sweep"] = Field(
             "incremental", description="warm re-plan by a work list of changed states, or by full sweeps"
         )
@@ -136,23 +141,24 @@ class DPPlanner(Planner):
         args = cm.sweep_args()
         g, unk, V = self.gamma, self.unknown, self.V
         V[np.diff(cm.state_ptr) == 0] = unk  # states with no known action: every action is unknown
+        Vn = np.empty_like(V)
         backups, sweeps, mode, delta = 0, 0, "sweep", np.inf
         if self._solved and self.config.replan == "incremental":
             mode = "incremental"
             budget = int(self.config.incremental_budget * max(1, len(cm.active)))
-            backups, finished = k.incremental(*args, cm.pred_ptr, cm.pred, g, unk, V, self.theta, budget)
+            backups, finished = k.incremental(*args, g, unk, V, Vn, *cm.backup_args(), self.theta, budget)
             if finished:
                 delta = 0.0
             else:
                 mode = "incremental+sweep"
         if delta > self.theta:
             while sweeps < self.config.max_sweeps:
-                delta = k.gs_sweep(*args, g, unk, V)
+                delta = k.sweep(*args, g, unk, V, Vn)
                 sweeps += 1
                 backups += len(cm.active)
                 if delta <= self.theta:
                     break
-        self._qrow = k.row_q(cm.rbar, cm.sptr, cm.succ, cm.sp, g, V)
+        self._qrow = k.row_q(cm.state_rows, cm.g_rbar, cm.g_eptr, cm.g_succ, cm.g_sp, g, V)
         self._state_ptr = cm.state_ptr
         self._row_action = cm.row_action
         self._solved = True
