@@ -17,7 +17,6 @@ import json
 import time
 
 import numpy as np
-
 from modlearn_sim_pymunk import PassingEnv
 from modlearn_sim_pymunk.physics import World
 

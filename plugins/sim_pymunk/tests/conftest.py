@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pytest
-
 from modlearn_sim_pymunk import PassingEnv
 
 

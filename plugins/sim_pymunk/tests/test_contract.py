@@ -7,10 +7,9 @@ import sys
 import warnings
 
 import gymnasium
+import modlearn_sim_pymunk.plugin as plugin
 import pytest
 from gymnasium.utils.env_checker import check_env
-
-import modlearn_sim_pymunk.plugin as plugin
 from modlearn import Outcome
 from modlearn.plugins import load_plugins, set_plugins
 from modlearn.testing import check_environment

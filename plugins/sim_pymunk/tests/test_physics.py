@@ -5,10 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
 from modlearn import Outcome
 from modlearn_sim_pymunk import PassingEnv
-from modlearn_sim_pymunk.scripted import ScriptedPasser, run_trials
+from modlearn_sim_pymunk.scripted import ScriptedPasser
 from modlearn_sim_pymunk.spaces import encode_action
 
 STOP = encode_action(0, 0, 0)

@@ -6,7 +6,6 @@ from __future__ import annotations
 from collections import Counter, defaultdict
 
 import numpy as np
-
 from modlearn_sim_pymunk import PassingEnv
 from modlearn_sim_pymunk.scripted import ScriptedPasser, run_trials
 

@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-
 from modlearn_sim_pymunk import PassingEnv
 from modlearn_sim_pymunk.spaces import (
     N_STATES,
@@ -88,7 +87,7 @@ def test_env_state_matches_the_spaces_module() -> None:
         col, row = image_cell(*image_point(fwd, left, env.config.mirror_d0))
         ab = math.atan2(dy, dx)
 
-        def rel(x: float, y: float, ab: float = ab) -> int:
+        def rel(x: float, y: float, ab: float = ab, px: float = px, py: float = py) -> int:
             return angle_bin(math.atan2(y - py, x - px) - ab)
 
         expected = (col, row, rel(*v.opponent[:2]), rel(*env.config.teammate_left), rel(*env.config.teammate_right))

@@ -5,15 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import imageio.v3 as iio
+import modlearn_sim_pymunk.plugin as plugin
 import numpy as np
 import typer
-from typer.testing import CliRunner
-
-import modlearn_sim_pymunk.plugin as plugin
 from modlearn import Outcome
 from modlearn_sim_pymunk import PassingEnv
 from modlearn_sim_pymunk.render import BALL, omni_view, record_trial, save_png, top_view
 from modlearn_sim_pymunk.scripted import ScriptedPasser
+from typer.testing import CliRunner
 
 
 def test_rgb_array_and_omni_image(tmp_path: Path) -> None:

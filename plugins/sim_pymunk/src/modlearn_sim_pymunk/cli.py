@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -13,10 +14,10 @@ def make_app() -> typer.Typer:
 
     @app.command()
     def render(
-        out: Path = typer.Option(Path("passing.png"), help="PNG file to write"),
-        opponent: str = typer.Option("block_left", help="opponent policy"),
-        seed: int = typer.Option(0),
-        frames: int = typer.Option(0, help="camera frames to play (scripted pass to the free side) first"),
+        out: Annotated[Path, typer.Option(help="PNG file to write")] = Path("passing.png"),
+        opponent: Annotated[str, typer.Option(help="opponent policy")] = "block_left",
+        seed: Annotated[int, typer.Option()] = 0,
+        frames: Annotated[int, typer.Option(help="camera frames to play (scripted pass to the free side) first")] = 0,
     ) -> None:
         """Write a PNG of the top view and the passer's omni-camera image."""
         from modlearn_sim_pymunk.env import PassingEnv
@@ -34,10 +35,10 @@ def make_app() -> typer.Typer:
 
     @app.command()
     def record(
-        out: Path = typer.Option(Path("passing.gif"), help=".gif or .mp4 file to write"),
-        opponent: str = typer.Option("block_left", help="opponent policy"),
-        side: str = typer.Option("", help="teammate the scripted passer aims at (default: the free side)"),
-        seed: int = typer.Option(0),
+        out: Annotated[Path, typer.Option(help=".gif or .mp4 file to write")] = Path("passing.gif"),
+        opponent: Annotated[str, typer.Option(help="opponent policy")] = "block_left",
+        side: Annotated[str, typer.Option(help="teammate the scripted passer aims at (default: the free side)")] = "",
+        seed: Annotated[int, typer.Option()] = 0,
     ) -> None:
         """Record one trial of the scripted passer as a gif or mp4."""
         from modlearn_sim_pymunk.env import PassingEnv

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import math
 
-from pydantic import Field, model_validator
-
 from modlearn import ComponentConfig
+from pydantic import Field, model_validator
 
 Point = tuple[float, float]
 Pose = tuple[float, float, float]

@@ -22,8 +22,8 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces as gym_spaces
-
 from modlearn import Environment, Outcome
+
 from modlearn_sim_pymunk.config import PassingConfig
 from modlearn_sim_pymunk.opponents import BUILTIN_POLICIES, OpponentPolicy, WorldView
 from modlearn_sim_pymunk.spaces import (

@@ -8,12 +8,12 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from modlearn import hookimpl
+
 from modlearn_sim_pymunk.env import PassingEnv
 from modlearn_sim_pymunk.opponents import BUILTIN_POLICIES
 
 if TYPE_CHECKING:
     import typer
-
     from modlearn import Registry
 
 

@@ -48,7 +48,9 @@ class ScriptedPasser:
             return encode_action(1, _sign(bl, 0.02), _sign(heading_err, 0.03))
         fx, ly = c * ex + s * ey, -s * ex + c * ey
         dist = math.hypot(fx, ly)
-        return encode_action(_sign(fx, max(0.03, 0.35 * dist)), _sign(ly, max(0.03, 0.35 * dist)), _sign(heading_err, 0.04))
+        return encode_action(
+            _sign(fx, max(0.03, 0.35 * dist)), _sign(ly, max(0.03, 0.35 * dist)), _sign(heading_err, 0.04)
+        )
 
     def reset(self) -> None:
         self._charging = False
