@@ -166,9 +166,10 @@ def replan_case(pred, rng, n_trials: int, label: str, report: dict):
     """Cold-solve on the predictor's model, then add trials one by one and time the re-plan."""
     model = pred.planning_model()
     planners = {}
+    variants = {"sweep": {}, "incremental": {"replan": "incremental"}, "sweep_tol1e-4": {"tol": 1e-4}}
     for gamma in (0.9, 0.99):
-        for mode in ("incremental", "sweep"):
-            planners[(gamma, mode)] = solve_cold(model, gamma, replan=mode)[0]
+        for name, cfg in variants.items():
+            planners[(gamma, name)] = solve_cold(model, gamma, **cfg)[0]
     times: dict[str, list[float]] = {}
     for _ in range(n_trials):
         trial = random_trial(rng, model)
@@ -186,10 +187,10 @@ def replan_case(pred, rng, n_trials: int, label: str, report: dict):
             times.setdefault(f"plan_ms_{tag}", []).append((time.perf_counter() - t) * 1e3)
             times.setdefault(f"backups_{tag}", []).append(p.stats["backups"])
             times.setdefault(f"build_ms_{tag}", []).append(p.stats["build_ms"])
-    ref = {g: solve_cold(model, g)[0] for g in (0.9, 0.99)}
+    ref = {g: solve_cold(model, g, tol=1e-6)[0] for g in (0.9, 0.99)}
     for (gamma, _mode), p in planners.items():
         err = float(np.max(np.abs(p.V - ref[gamma].V)))
-        assert err <= 2 * p.config.tol, f"re-planned V is {err} away from a cold solve"
+        assert err <= p.config.tol + 1e-6, f"re-planned V is {err} away from a cold solve"
     out = {k: round(statistics.median(v), 3) for k, v in times.items()}
     print(f"[{label}] re-plan after one 200-transition trial (median of {n_trials}):", file=sys.stderr)
     for k, v in out.items():
@@ -237,9 +238,9 @@ def main() -> None:
 
     cold = {}
     for gamma in (0.9, 0.99):
-        p, t_cold = solve_cold(model, gamma)
+        p, t_cold = solve_cold(model, gamma, tol=1e-4)
         cold[gamma] = p
-        print(f"cold solve gamma {gamma}: {t_cold:.0f} ms, {p.stats['sweeps']} sweeps, converged {p.stats['converged']}", file=err)
+        print(f"cold solve gamma {gamma}, tol 1e-4: {t_cold:.0f} ms, {p.stats['sweeps']} sweeps, converged {p.stats['converged']}", file=err)
         report[f"cold_solve_ms_gamma{str(gamma).replace('.', '')}"] = round(t_cold, 1)
         report[f"cold_sweeps_gamma{str(gamma).replace('.', '')}"] = p.stats["sweeps"]
 
@@ -282,8 +283,10 @@ def main() -> None:
         "speedup_vs_pymdptoolbox": round(mdp_ms / sweep_ms, 1),
         "floor_ms": round(floor_ms, 4),
         "sweep_over_floor": round(sweep_ms / floor_ms, 2),
-        "replan_ms_gamma09": replan["plan_ms_incremental_g09"],
-        "replan_ms_gamma099": replan["plan_ms_incremental_g099"],
+        "replan_ms_gamma09": replan["plan_ms_sweep_g09"],
+        "replan_ms_gamma099": replan["plan_ms_sweep_g099"],
+        "replan_ms_gamma09_tol1e-4": replan["plan_ms_sweep_tol1e-4_g09"],
+        "replan_ms_gamma099_tol1e-4": replan["plan_ms_sweep_tol1e-4_g099"],
         "planning_model_ms_after_trial": replan["planning_model_ms"],
         "rows": model.n_rows,
         "edges": int(len(model.prob)),

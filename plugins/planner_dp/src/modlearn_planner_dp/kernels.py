@@ -19,9 +19,10 @@ from numba import njit
 
 
 @njit(cache=True)
-def build(n_states, n_actions, row_state, indptr, next_state, prob, reward, terminal):
-    """The compact arrays (rows grouped by their number of non-terminal edges) and the reverse
-    index (predecessor states of each state). ``row_state`` must be sorted."""
+def build(n_states, n_actions, row_state, indptr, next_state, prob, reward, terminal, index):
+    """The compact arrays, rows grouped by their number of non-terminal edges. ``row_state``
+    must be sorted; state indices are stored with the dtype of ``index`` (uint16 when the states
+    fit, which cuts the bytes a sweep reads)."""
     K = row_state.shape[0]
     state_ptr = np.zeros(n_states + 1, np.int64)
     for k in range(K):
@@ -31,7 +32,7 @@ def build(n_states, n_actions, row_state, indptr, next_state, prob, reward, term
         if state_ptr[s + 1] > 0:
             n_active += 1
         state_ptr[s + 1] += state_ptr[s]
-    active = np.empty(n_active, np.int32)
+    active = np.empty(n_active, index.dtype)
     has_unknown = np.zeros(n_states, np.bool_)
     j = 0
     for s in range(n_states):
@@ -40,21 +41,22 @@ def build(n_states, n_actions, row_state, indptr, next_state, prob, reward, term
             active[j] = s
             j += 1
         has_unknown[s] = n_rows < n_actions
-    # degree of each row (non-terminal edges) and its expected reward
-    deg = np.zeros(K, np.int64)
+    # degree of each row (non-terminal edges) and its expected reward; terminal and rewarded
+    # edges are rare, so they are found by a flat scan and placed by binary search
+    deg = np.empty(K, np.int64)
+    for k in range(K):
+        deg[k] = indptr[k + 1] - indptr[k]
     rbar_k = np.zeros(K, np.float64)
+    for e in range(next_state.shape[0]):
+        if terminal[e] or reward[e] != 0.0:
+            k = np.searchsorted(indptr, e, side="right") - 1
+            rbar_k[k] += prob[e] * reward[e]
+            if terminal[e]:
+                deg[k] -= 1
     max_deg = 0
     for k in range(K):
-        acc = 0.0
-        d = 0
-        for e in range(indptr[k], indptr[k + 1]):
-            acc += prob[e] * reward[e]
-            if not terminal[e]:
-                d += 1
-        rbar_k[k] = acc
-        deg[k] = d
-        if d > max_deg:
-            max_deg = d
+        if deg[k] > max_deg:
+            max_deg = deg[k]
     # counting sort of rows by degree (stable, so states stay in order inside a group)
     n_of_deg = np.zeros(max_deg + 2, np.int64)
     for k in range(K):
@@ -76,45 +78,53 @@ def build(n_states, n_actions, row_state, indptr, next_state, prob, reward, term
     bounds[n_groups] = K
     slot = n_of_deg[:-1].copy()
     state_rows = np.empty(K, np.int32)  # grouped index of the k-th row in state order
+    row_of = np.empty(K, np.int64)  # and back
     for k in range(K):
-        state_rows[k] = slot[deg[k]]
+        r = slot[deg[k]]
+        state_rows[k] = r
+        row_of[r] = k
         slot[deg[k]] += 1
     g_rbar = np.empty(K, np.float64)
-    g_state = np.empty(K, np.int32)
+    g_state = np.empty(K, index.dtype)
     g_eptr = np.empty(K + 1, np.int64)
-    for k in range(K):
-        r = state_rows[k]
-        g_rbar[r] = rbar_k[k]
-        g_state[r] = row_state[k]
-        g_eptr[r + 1] = deg[k]
     g_eptr[0] = 0
     for r in range(K):
-        g_eptr[r + 1] += g_eptr[r]
+        k = row_of[r]
+        g_rbar[r] = rbar_k[k]
+        g_state[r] = row_state[k]
+        g_eptr[r + 1] = g_eptr[r] + deg[k]
     n_live = g_eptr[K]
-    g_succ = np.empty(n_live, np.int32)
+    g_succ = np.empty(n_live, index.dtype)
     g_sp = np.empty(n_live, np.float64)
-    pred_ptr = np.zeros(n_states + 1, np.int64)
-    for k in range(K):
-        j = g_eptr[state_rows[k]]
+    # in group order the trip count is the group's degree (plus rare terminal edges): predictable
+    j = 0
+    for r in range(K):
+        k = row_of[r]
         for e in range(indptr[k], indptr[k + 1]):
             if not terminal[e]:
                 g_succ[j] = next_state[e]
                 g_sp[j] = prob[e]
-                pred_ptr[next_state[e] + 1] += 1
                 j += 1
+    return state_ptr, active, has_unknown, state_rows, bounds, gdeg, g_rbar, g_state, g_eptr, g_succ, g_sp
+
+
+@njit(cache=True)
+def build_predecessors(n_states, g_state, g_eptr, g_succ):
+    """The reverse index: ``pred[pred_ptr[s]:pred_ptr[s+1]]`` are the states with an edge to s."""
+    pred_ptr = np.zeros(n_states + 1, np.int64)
+    for e in range(g_succ.shape[0]):
+        pred_ptr[g_succ[e] + 1] += 1
     for s in range(n_states):
         pred_ptr[s + 1] += pred_ptr[s]
     fill = pred_ptr[:-1].copy()
-    pred = np.empty(n_live, np.int32)
-    for k in range(K):
-        s = row_state[k]
-        r = state_rows[k]
+    pred = np.empty(g_succ.shape[0], np.int32)
+    for r in range(g_state.shape[0]):
+        s = g_state[r]
         for e in range(g_eptr[r], g_eptr[r + 1]):
             t = g_succ[e]
             pred[fill[t]] = s
             fill[t] += 1
-    return (state_ptr, active, has_unknown, state_rows, bounds, gdeg, g_rbar, g_state, g_eptr, g_succ, g_sp,
-            pred_ptr, pred)
+    return pred_ptr, pred
 
 
 @njit(cache=True, inline="always")
@@ -126,7 +136,8 @@ def _backup(s, state_ptr, state_rows, has_unknown, g_rbar, g_eptr, g_succ, g_sp,
         acc = 0.0
         for e in range(g_eptr[r], g_eptr[r + 1]):
             acc += g_sp[e] * V[g_succ[e]]
-        best = max(best, g_rbar[r] + gamma * acc)  # eq. 3
+        q = g_rbar[r] + gamma * acc  # eq. 3
+        best = q if q > best else best
     return best
 
 
@@ -148,7 +159,9 @@ def _values(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, ga
                 acc += g_sp[e + j] * V[g_succ[e + j]]
             e += d
             s = g_state[r]
-            Vn[s] = max(Vn[s], g_rbar[r] + gamma * acc)  # eq. 3
+            q = g_rbar[r] + gamma * acc  # eq. 3
+            old = Vn[s]
+            Vn[s] = q if q > old else old  # a select, not max(): no branch
 
 
 @njit(cache=True)
@@ -158,7 +171,8 @@ def sweep(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, gamm
     delta = 0.0
     for i in range(active.shape[0]):
         s = active[i]
-        delta = max(delta, abs(Vn[s] - V[s]))
+        d = abs(Vn[s] - V[s])
+        delta = d if d > delta else delta
         V[s] = Vn[s]
     return delta
 
@@ -221,30 +235,43 @@ def incremental(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp
 
 
 @njit(cache=True)
-def row_q(state_rows, g_rbar, g_eptr, g_succ, g_sp, gamma, V):
-    """Q of every row, in state order, from V (eq. 3)."""
+def row_q(state_rows, bounds, gdeg, g_rbar, g_succ, g_sp, gamma, V):
+    """Q of every row from V (eq. 3), computed in group order, returned in state order."""
     K = state_rows.shape[0]
+    qg = np.empty(K, np.float64)
+    e = 0
+    for g in range(gdeg.shape[0]):
+        d = gdeg[g]
+        for r in range(bounds[g], bounds[g + 1]):
+            acc = 0.0
+            for j in range(d):
+                acc += g_sp[e + j] * V[g_succ[e + j]]
+            e += d
+            qg[r] = g_rbar[r] + gamma * acc  # eq. 3
     q = np.empty(K, np.float64)
     for k in range(K):
-        r = state_rows[k]
-        acc = 0.0
-        for e in range(g_eptr[r], g_eptr[r + 1]):
-            acc += g_sp[e] * V[g_succ[e]]
-        q[k] = g_rbar[r] + gamma * acc  # eq. 3
+        q[k] = qg[state_rows[k]]
     return q
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def read_once(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp):
-    """Read every model array a sweep reads, once, in the sweep's order, without the V gather
-    and the max scatter: the memory floor of a sweep."""
-    acc = 0.0
+    """Read every model array a sweep reads, once, without the V gather and the max scatter:
+    the memory floor of a sweep (separate vectorised sums, so memory, not adds, is the limit)."""
+    n = 0
     for i in range(active.shape[0]):
-        acc += active[i] + has_unknown[active[i]]
+        n += active[i]
+    for i in range(has_unknown.shape[0]):
+        n += has_unknown[i]
     for g in range(gdeg.shape[0]):
-        acc += bounds[g] + gdeg[g]
+        n += bounds[g] + gdeg[g]
+    for r in range(g_state.shape[0]):
+        n += g_state[r]
+    for e in range(g_succ.shape[0]):
+        n += g_succ[e]
+    acc = 0.0
     for r in range(g_rbar.shape[0]):
-        acc += g_rbar[r] + g_state[r]
+        acc += g_rbar[r]
     for e in range(g_sp.shape[0]):
-        acc += g_sp[e] + g_succ[e]
-    return acc
+        acc += g_sp[e]
+    return acc + n

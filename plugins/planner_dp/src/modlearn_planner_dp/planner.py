@@ -8,11 +8,13 @@ value. A pair that is not a row of the model is *unknown* and worth a constant: 
 
 Solving: synchronous value-iteration sweeps until the largest change of V in a sweep is at most
 ``theta = tol (1 - gamma) / gamma``, which bounds the error of V by ``tol`` (sup norm). After the
-first solve, ``plan`` warm-starts from the previous V; with ``replan="incremental"`` it then backs
-up only the states whose successors moved by more than theta (work-list value iteration, the
-cheap-per-backup form of prioritized sweeping), falling back to full sweeps beyond
-``incremental_budget`` sweeps' worth of backups. No model diff is needed: the first warm sweep
-finds every state the new experience changed.
+first solve, ``plan`` warm-starts from the previous V (``replan="sweep"``, the default); with
+``replan="incremental"`` it backs up, after one full sweep, only the predecessors of states that
+moved by more than theta (work-list value iteration, the cheap-per-backup form of prioritized
+sweeping), falling back to full sweeps beyond ``incremental_budget`` sweeps' worth of backups.
+No model diff is needed: the first warm sweep finds every state the new experience changed.
+The work list is 3-4x faster on models recorded from the simulator (local dynamics) and 1.5x
+slower on uniformly random successors, where a change reaches every state (see README).
 """
 
 from __future__ import annotations
@@ -67,12 +69,15 @@ class CompactModel:
         rs, ra, indptr, nxt, prob, rew, term = sorted_rows(model)
         k = _kernels()
         (self.state_ptr, self.active, self.has_unknown, self.state_rows, self.bounds, self.gdeg, self.g_rbar,
-         self.g_state, self.g_eptr, self.g_succ, self.g_sp, self.pred_ptr, self.pred) = k.build(
+         self.g_state, self.g_eptr, self.g_succ, self.g_sp) = k.build(
             model.n_states, model.n_actions, np.ascontiguousarray(rs, np.int64), np.ascontiguousarray(indptr, np.int64),
             np.ascontiguousarray(nxt, np.int64), np.ascontiguousarray(prob, np.float64),
             np.ascontiguousarray(rew, np.float64), np.ascontiguousarray(term, np.bool_),
+            np.zeros(0, np.uint16 if model.n_states <= 2**16 else np.int32),
         )  # fmt: skip
         self.row_action = np.ascontiguousarray(ra, np.int64)
+        self.n_states = model.n_states
+        self._pred = None
 
     def sweep_args(self):
         """The arrays of one sweep, in the order of ``kernels.sweep``."""
@@ -80,7 +85,9 @@ class CompactModel:
 
     def backup_args(self):
         """The extra arrays of single-state backups and the reverse index (``kernels.incremental``)."""
-        return (self.state_ptr, self.state_rows, self.g_eptr, self.pred_ptr, self.pred)
+        if self._pred is None:  # built only when a work list needs it
+            self._pred = _kernels().build_predecessors(self.n_states, self.g_state, self.g_eptr, self.g_succ)
+        return (self.state_ptr, self.state_rows, self.g_eptr, *self._pred)
 
     @property
     def sweep_nbytes(self) -> int:
@@ -94,13 +101,13 @@ class DPPlanner(Planner):
 
     class Config(ComponentConfig):
         gamma: float = Field(0.9, ge=0.0, lt=1.0, description="discount rate of eq. 3")
-        tol: float = Field(1e-4, gt=0, description="bound on the error of V (sup norm) at convergence")
+        tol: float = Field(1e-3, gt=0, description="bound on the error of V (sup norm) at convergence")
         max_sweeps: int = Field(10_000, ge=1, description="cap on value-iteration sweeps per plan()")
-        replan: Literal["incremental", "sweep"] = Field(
-            "incremental", description="warm re-plan by a work list of changed states, or by full sweeps"
+        replan: Literal["sweep", "incremental"] = Field(
+            "sweep", description="warm re-plan by full sweeps from the previous V, or by a work list of changed states"
         )
         incremental_budget: float = Field(
-            8.0, gt=0, description="work-list backups allowed, in full sweeps' worth, before full sweeps take over"
+            1.0, gt=0, description="work-list backups allowed, in full sweeps' worth, before full sweeps take over"
         )
         unknown: Literal["value", "optimistic"] = Field(
             "value", description="worth of a (s, a) the model does not know: unknown_value, or r_max/(1-gamma)"
@@ -145,7 +152,7 @@ class DPPlanner(Planner):
         backups, sweeps, mode, delta = 0, 0, "sweep", np.inf
         if self._solved and self.config.replan == "incremental":
             mode = "incremental"
-            budget = int(self.config.incremental_budget * max(1, len(cm.active)))
+            budget = int((1.0 + self.config.incremental_budget) * max(1, len(cm.active)))
             backups, finished = k.incremental(*args, g, unk, V, Vn, *cm.backup_args(), self.theta, budget)
             if finished:
                 delta = 0.0
@@ -158,7 +165,7 @@ class DPPlanner(Planner):
                 backups += len(cm.active)
                 if delta <= self.theta:
                     break
-        self._qrow = k.row_q(cm.state_rows, cm.g_rbar, cm.g_eptr, cm.g_succ, cm.g_sp, g, V)
+        self._qrow = k.row_q(cm.state_rows, cm.bounds, cm.gdeg, cm.g_rbar, cm.g_succ, cm.g_sp, g, V)
         self._state_ptr = cm.state_ptr
         self._row_action = cm.row_action
         self._solved = True
