@@ -91,8 +91,8 @@ def test_save_load_state(tmp_path):
     q.load_state(tmp_path / "dp.npz")
     for s in range(S):
         np.testing.assert_array_equal(p.q_values(s), q.q_values(s))
-    q.plan(pred.planning_model())  # warm from the loaded values: nothing to do but one sweep
-    assert q.stats["mode"] == "incremental"
+    q.plan(pred.planning_model())  # warm from the loaded values: one sweep confirms convergence
+    assert q.stats["sweeps"] == 1 and q.stats["converged"]
     (tmp_path / "junk.npz").write_bytes(b"junk")
     with pytest.raises(ValueError, match="junk.npz"):
         q.load_state(tmp_path / "junk.npz")
