@@ -1,0 +1,402 @@
+"""Hardware contracts: a robot's drive and perception, and the environment they make.
+
+Two slots connect a trained learner to a robot (or to a hardware-in-the-loop stand):
+
+* :class:`Drive` (slot ``drive``) -- takes body velocities ``(vx, vy, omega)`` in the robot frame
+  (x ahead, y to the left, omega counter-clockwise; m/s, m/s, rad/s) and kick commands, reports
+  its :class:`DriveStatus` (health, latched e-stop, errors, wheel speeds, odometry).
+* :class:`Perception` (slot ``perception``) -- yields an :class:`Observation`: the discrete state
+  index the learner's policy is built on, plus the raw measurements it came from.
+
+Both follow ros2_control's hardware-component lifecycle::
+
+    UNCONFIGURED --configure--> INACTIVE --activate--> ACTIVE
+                  <--cleanup--           <--deactivate--
+
+and, while ACTIVE, one control cycle is ``read`` (take in what the device reported) ->
+``update`` (the controller decides; here :class:`RobotEnvironment` and the agent) -> ``write``
+(send the commands). Transitions that are not on this graph raise :class:`LifecycleError`.
+Subclasses implement the ``on_*`` callbacks; the public methods keep the state.
+
+Hardware-in-the-loop: a perception source that is a simulator also implements
+:class:`Actuated`. Each cycle :class:`RobotEnvironment` hands it the body velocity the drive
+*measured* (forward kinematics of the wheel feedback) and the kicks the drive executed, so the
+simulated robot moves as the (emulated) motors turn. Neither component knows the other; the core
+composes them. A drive may also offer :meth:`Drive.make_emulator` (a device emulator for dry runs,
+started by ``modlearn deploy --emulate``).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+from modlearn.interfaces import Component
+
+__all__ = [
+    "Health",
+    "LifecycleState",
+    "LifecycleError",
+    "HardwareError",
+    "BodyVelocity",
+    "Odometry",
+    "DriveStatus",
+    "Observation",
+    "HardwareComponent",
+    "Drive",
+    "Perception",
+    "Actuated",
+    "Emulator",
+    "TernaryActions",
+    "RobotEnvironment",
+]
+
+
+class Health(enum.IntEnum):
+    """How well a device works. ``DEAD`` is latched: only ``deactivate`` + ``activate`` re-arms."""
+
+    OK = 0
+    DEGRADED = 1  #: working, with problems (bus errors, a stalled loop that recovered, dropped frames)
+    DEAD = 2  #: stopped for safety (lost heartbeat, bus gone after retries, device fault)
+
+
+class LifecycleState(enum.Enum):
+    UNCONFIGURED = "unconfigured"
+    INACTIVE = "inactive"
+    ACTIVE = "active"
+
+
+class LifecycleError(RuntimeError):
+    """A lifecycle transition or cycle call that the current state does not allow."""
+
+
+class HardwareError(RuntimeError):
+    """The device failed a transition (no heartbeat at activation, bus cannot be opened)."""
+
+
+@dataclass(frozen=True)
+class BodyVelocity:
+    """A body velocity in the robot frame: ``vx`` ahead, ``vy`` left [m/s], ``omega`` CCW [rad/s]."""
+
+    vx: float = 0.0
+    vy: float = 0.0
+    omega: float = 0.0
+
+    def is_finite(self) -> bool:
+        return all(math.isfinite(v) for v in (self.vx, self.vy, self.omega))
+
+    def as_tuple(self) -> tuple[float, float, float]:
+        return (self.vx, self.vy, self.omega)
+
+
+ZERO = BodyVelocity()
+
+
+@dataclass(frozen=True)
+class Odometry:
+    """Pose integrated from the wheel feedback (odometry frame = pose at activation) and the
+    measured body velocity (robot frame)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    theta: float = 0.0
+    velocity: BodyVelocity = ZERO
+
+
+@dataclass(frozen=True)
+class DriveStatus:
+    """What a drive reports after :meth:`Drive.read`.
+
+    ``wheel_speeds`` are measured and ``wheel_commands`` commanded wheel speeds [rad/s at the
+    wheel]; ``errors`` are human-readable and stay until cleared; ``counters`` count events
+    (frames ignored by reason, retries, watchdog trips, ...); ``kicks`` counts kicks the device
+    confirmed.
+    """
+
+    health: Health
+    estop: bool
+    errors: tuple[str, ...] = ()
+    wheel_speeds: tuple[float, ...] = ()
+    wheel_commands: tuple[float, ...] = ()
+    odometry: Odometry = field(default_factory=Odometry)
+    kicks: int = 0
+    counters: Mapping[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a perception source yields each cycle.
+
+    ``state`` is the discrete state index (in ``range(Perception.n_states)``) the learner acts on;
+    ``raw`` holds the measurements it was built from (component specific: image centroids,
+    angles, the true state in a simulator, ...). ``kick_ready`` says the ball lies where the
+    kicker reaches it (the paper's automatic "pinball" kicker). ``done`` ends an episode (a
+    simulator's trial outcome); ``info`` has extra, e.g. ``"outcome"``. ``stamp`` is the
+    ``time.perf_counter()`` at which the observation was made.
+    """
+
+    state: int
+    raw: Mapping[str, Any] = field(default_factory=dict)
+    kick_ready: bool = False
+    done: bool = False
+    info: Mapping[str, Any] = field(default_factory=dict)
+    stamp: float = field(default_factory=time.perf_counter)
+
+
+class HardwareComponent(Component, ABC):
+    """A component with the ros2_control lifecycle and a read/write cycle.
+
+    Context keywords at construction: none. Subclasses override the ``on_*`` callbacks; the base
+    class checks the transitions. ``close()`` brings any state back to UNCONFIGURED (safe to call
+    twice, and from ``finally`` blocks).
+    """
+
+    def __init__(self, config: Any = None, **context: Any) -> None:
+        super().__init__(config, **context)
+        self.lifecycle = LifecycleState.UNCONFIGURED
+
+    # --- transitions -------------------------------------------------------------------------
+
+    def _transition(self, expected: LifecycleState, target: LifecycleState, name: str) -> None:
+        if self.lifecycle is not expected:
+            raise LifecycleError(f"{type(self).__name__}.{name}() in state {self.lifecycle.value}; "
+                                 f"needs {expected.value}")  # fmt: skip
+        getattr(self, f"on_{name}")()
+        self.lifecycle = target
+
+    def configure(self) -> None:
+        """Acquire resources (open the bus, build the world); UNCONFIGURED -> INACTIVE."""
+        self._transition(LifecycleState.UNCONFIGURED, LifecycleState.INACTIVE, "configure")
+
+    def activate(self) -> None:
+        """Arm: start sending commands / producing observations; INACTIVE -> ACTIVE."""
+        self._transition(LifecycleState.INACTIVE, LifecycleState.ACTIVE, "activate")
+
+    def deactivate(self) -> None:
+        """Disarm (a drive stops its wheels first); ACTIVE -> INACTIVE."""
+        self._transition(LifecycleState.ACTIVE, LifecycleState.INACTIVE, "deactivate")
+
+    def cleanup(self) -> None:
+        """Release resources (threads joined, bus closed); INACTIVE -> UNCONFIGURED."""
+        self._transition(LifecycleState.INACTIVE, LifecycleState.UNCONFIGURED, "cleanup")
+
+    def close(self) -> None:
+        """Deactivate and clean up from whatever state; never raises a lifecycle error."""
+        if self.lifecycle is LifecycleState.ACTIVE:
+            self.deactivate()
+        if self.lifecycle is LifecycleState.INACTIVE:
+            self.cleanup()
+
+    def _require_active(self, what: str) -> None:
+        if self.lifecycle is not LifecycleState.ACTIVE:
+            raise LifecycleError(f"{type(self).__name__}.{what}() needs state active, not {self.lifecycle.value}")
+
+    def on_configure(self) -> None:
+        pass
+
+    def on_activate(self) -> None:
+        pass
+
+    def on_deactivate(self) -> None:
+        pass
+
+    def on_cleanup(self) -> None:
+        pass
+
+    # --- the cycle ---------------------------------------------------------------------------
+
+    @abstractmethod
+    def read(self, now: float | None = None) -> None:
+        """Take in what the device reported since the last cycle (``now``: ``perf_counter()``)."""
+
+    def write(self, now: float | None = None) -> None:
+        """Send this cycle's commands."""
+
+
+class Drive(HardwareComponent):
+    """An omni-directional base with a kicker.
+
+    :meth:`command` sets the target of the next :meth:`write`; a non-finite value raises
+    ``ValueError`` and leaves the previous target in place (then zero, if the caller keeps
+    failing: the host watchdog). :meth:`estop` is latched in the drive and in the device and is
+    sent at once, from any thread; it is cleared only by :meth:`clear_estop` while INACTIVE.
+    """
+
+    slot: ClassVar[str] = "drive"
+
+    @abstractmethod
+    def command(self, velocity: BodyVelocity, *, kick: bool = False) -> None:
+        """Target body velocity for the next write; ``kick`` fires the kicker once."""
+
+    @abstractmethod
+    def stop(self) -> None:
+        """Zero velocity, sent now (not at the next write)."""
+
+    @abstractmethod
+    def estop(self, reason: str = "estop") -> None:
+        """Latched emergency stop, sent now and repeated until the device confirms it."""
+
+    @abstractmethod
+    def clear_estop(self) -> None:
+        """Release a latched e-stop (only while INACTIVE)."""
+
+    @abstractmethod
+    def status(self) -> DriveStatus:
+        """Health, e-stop, errors, wheel speeds, odometry, counters (as of the last read)."""
+
+    def make_emulator(self) -> Emulator:
+        """A device emulator matching this drive's configuration, for dry runs and tests."""
+        raise NotImplementedError(f"{type(self).__name__} has no emulator")
+
+
+class Perception(HardwareComponent):
+    """A source of observations at the camera rate.
+
+    ``n_states`` is the size of the state space its ``Observation.state`` lives in (checked
+    against the trained agent's). :meth:`reset` starts an episode (a simulator starts a trial;
+    a camera just returns the current view).
+    """
+
+    slot: ClassVar[str] = "perception"
+    n_states: int
+
+    @abstractmethod
+    def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None) -> Observation:
+        """Start an episode; return the first observation."""
+
+    @abstractmethod
+    def observe(self) -> Observation:
+        """The observation of the last :meth:`read`."""
+
+
+@runtime_checkable
+class Actuated(Protocol):
+    """A perception source that simulates the robot it observes (hardware-in-the-loop).
+
+    ``actuate`` is called once per cycle, before ``read``, with the body velocity the drive
+    measured, the number of kicks it executed since the previous call and the cycle period
+    ``dt`` [s]; the simulator advances by one camera frame with that motion.
+    """
+
+    def actuate(self, velocity: BodyVelocity, kicks: int, dt: float) -> None: ...
+
+
+class Emulator(Protocol):
+    """A device emulator running beside the host (its own thread or process)."""
+
+    def start(self) -> None: ...
+
+    def stop(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class TernaryActions:
+    """The paper's action space (section 4, Fig. 4(b)): each of (x_d, y_d, w_d) in
+    {-1, 0, +1} times the maximum, ``a = 9 * ix + 3 * iy + iw`` with ``i = sign + 1``
+    (27 actions; 13 stops)."""
+
+    max_speed: float = 0.8
+    max_omega: float = 2.0
+    n_actions: ClassVar[int] = 27
+
+    def velocity(self, action: int) -> BodyVelocity:
+        if not 0 <= int(action) < 27:
+            raise ValueError(f"action {action} not in range(27)")
+        ix, rest = divmod(int(action), 9)
+        iy, iw = divmod(rest, 3)
+        return BodyVelocity((ix - 1) * self.max_speed, (iy - 1) * self.max_speed, (iw - 1) * self.max_omega)
+
+
+@dataclass
+class CycleResult:
+    """One control cycle of :class:`RobotEnvironment`."""
+
+    observation: Observation
+    velocity: BodyVelocity
+    kick: bool
+    status: DriveStatus
+    frame_sent: float  #: perf_counter() when the drive's write returned
+
+
+class RobotEnvironment:
+    """A :class:`Drive` and a :class:`Perception` as one robot the trained agent acts on.
+
+    :meth:`cycle` is one read -> update -> write: if the perception is :class:`Actuated`
+    (hardware-in-the-loop) it first gets the drive's measured velocity and executed kicks;
+    then both read, the caller's ``velocity`` (the agent's action, see :class:`TernaryActions`)
+    goes to the drive, with a kick when the observation says the ball is kickable
+    (``auto_kick``), and the drive writes. A drive that is DEAD or e-stopped gets zero velocity.
+    """
+
+    def __init__(self, drive: Drive, perception: Perception, *, auto_kick: bool = True) -> None:
+        self.drive, self.perception, self.auto_kick = drive, perception, auto_kick
+        self._kicks_seen = 0
+        self._last: float | None = None
+
+    @property
+    def hil(self) -> bool:
+        return isinstance(self.perception, Actuated)
+
+    def start(self) -> None:
+        """Configure and activate both (the drive first, so that the wheels are held)."""
+        for c in (self.drive, self.perception):
+            if c.lifecycle is LifecycleState.UNCONFIGURED:
+                c.configure()
+        for c in (self.drive, self.perception):
+            if c.lifecycle is LifecycleState.INACTIVE:
+                c.activate()
+        self._kicks_seen = self.drive.status().kicks
+
+    def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None) -> Observation:
+        self._last = None
+        self._kicks_seen = self.drive.status().kicks
+        return self.perception.reset(seed=seed, options=options)
+
+    def sense(self, now: float | None = None) -> Observation:
+        """The read half of a cycle: drive read, actuation of a simulated robot, perception read."""
+        now = time.perf_counter() if now is None else now
+        dt = 0.0 if self._last is None else now - self._last
+        self._last = now
+        self.drive.read(now)
+        if isinstance(self.perception, Actuated):
+            st = self.drive.status()
+            kicks = max(0, st.kicks - self._kicks_seen)
+            self._kicks_seen = st.kicks
+            self.perception.actuate(st.odometry.velocity, kicks, dt)
+        self.perception.read(now)
+        return self.perception.observe()
+
+    def act(self, observation: Observation, velocity: BodyVelocity, now: float | None = None) -> CycleResult:
+        """The write half of a cycle: command the drive and write."""
+        status = self.drive.status()
+        stopped = status.health is Health.DEAD or status.estop
+        if stopped:
+            velocity = ZERO
+        kick = bool(self.auto_kick and observation.kick_ready and not stopped)
+        self.drive.command(velocity, kick=kick)
+        self.drive.write(now)
+        return CycleResult(observation, velocity, kick, self.drive.status(), time.perf_counter())
+
+    def cycle(self, velocity: BodyVelocity, now: float | None = None) -> CycleResult:
+        return self.act(self.sense(now), velocity, now)
+
+    def stop(self) -> None:
+        """Stop the wheels and deactivate and clean up both; safe after any fault."""
+        errors = []
+        try:
+            if self.drive.lifecycle is LifecycleState.ACTIVE:
+                self.drive.stop()
+        except Exception as exc:  # the rest must still run
+            errors.append(exc)
+        for c in (self.drive, self.perception):
+            try:
+                c.close()
+            except Exception as exc:
+                errors.append(exc)
+        if errors:
+            raise errors[0]
