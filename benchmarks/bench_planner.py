@@ -166,7 +166,12 @@ def replan_case(pred, rng, n_trials: int, label: str, report: dict):
     """Cold-solve on the predictor's model, then add trials one by one and time the re-plan."""
     model = pred.planning_model()
     planners = {}
-    variants = {"sweep": {}, "incremental": {"replan": "incremental"}, "sweep_tol1e-4": {"tol": 1e-4}}
+    variants = {
+        "auto": {},  # the defaults
+        "sweep": {"replan": "sweep"},
+        "incremental": {"replan": "incremental"},
+        "auto_tol1e-4": {"tol": 1e-4},
+    }
     for gamma in (0.9, 0.99):
         for name, cfg in variants.items():
             planners[(gamma, name)] = solve_cold(model, gamma, **cfg)[0]
@@ -228,10 +233,10 @@ def main() -> None:
     build_ms = ms(lambda: CompactModel(model), max(3, repeat // 8))
     args9 = cm.sweep_args()
     V = np.zeros(S)
-    Vn = np.empty(S)
+    Vn, change = np.empty(S), np.empty(S)
     for _ in range(50):
-        K.sweep(*args9, 0.9, 0.0, V, Vn)
-    sweep_ms = ms(lambda: K.sweep(*args9, 0.9, 0.0, V, Vn), repeat)
+        K.sweep(*args9, 0.9, 0.0, V, Vn, change, 1e-5)
+    sweep_ms = ms(lambda: K.sweep(*args9, 0.9, 0.0, V, Vn, change, 1e-5), repeat)
     floor_ms = ms(lambda: K.read_once(*args9), repeat)
     print(f"sweep {sweep_ms:.3f} ms, read floor {floor_ms:.3f} ms "
           f"over {cm.sweep_nbytes / 1e6:.1f} MB; compact build {build_ms:.1f} ms", file=err)  # fmt: skip
@@ -265,8 +270,8 @@ def main() -> None:
         report["sim_trials"] = trials
         report["sim_rows"] = sm.n_rows
         report["sim_edges"] = len(sm.prob)
-        Vsn = np.empty(S)
-        report["sim_sweep_ms"] = round(ms(lambda: K.sweep(*sa, 0.9, 0.0, Vs, Vsn), repeat), 4)
+        Vsn, ch = np.empty(S), np.empty(S)
+        report["sim_sweep_ms"] = round(ms(lambda: K.sweep(*sa, 0.9, 0.0, Vs, Vsn, ch, 1e-5), repeat), 4)
         report["sim_floor_ms"] = round(ms(lambda: K.read_once(*sa), repeat), 4)
         for gamma in (0.9, 0.99):
             p, t_cold = solve_cold(sm, gamma)
@@ -283,10 +288,10 @@ def main() -> None:
         "speedup_vs_pymdptoolbox": round(mdp_ms / sweep_ms, 1),
         "floor_ms": round(floor_ms, 4),
         "sweep_over_floor": round(sweep_ms / floor_ms, 2),
-        "replan_ms_gamma09": replan["plan_ms_sweep_g09"],
-        "replan_ms_gamma099": replan["plan_ms_sweep_g099"],
-        "replan_ms_gamma09_tol1e-4": replan["plan_ms_sweep_tol1e-4_g09"],
-        "replan_ms_gamma099_tol1e-4": replan["plan_ms_sweep_tol1e-4_g099"],
+        "replan_ms_gamma09": replan["plan_ms_auto_g09"],
+        "replan_ms_gamma099": replan["plan_ms_auto_g099"],
+        "replan_ms_gamma09_tol1e-4": replan["plan_ms_auto_tol1e-4_g09"],
+        "replan_ms_gamma099_tol1e-4": replan["plan_ms_auto_tol1e-4_g099"],
         "planning_model_ms_after_trial": replan["planning_model_ms"],
         "rows": model.n_rows,
         "edges": int(len(model.prob)),

@@ -31,24 +31,28 @@ def test_warm_and_incremental_equal_cold(gamma):
     rng = np.random.default_rng(0)
     pred = CountsPredictor(CountsPredictor.Config(), n_states=S, n_actions=A)
     tol = 1e-5
-    inc = DPPlanner(DPPlanner.Config(gamma=gamma, tol=tol, replan="incremental"), n_states=S, n_actions=A)
-    warm = DPPlanner(DPPlanner.Config(gamma=gamma, tol=tol, replan="sweep"), n_states=S, n_actions=A)
-    tiny_budget = DPPlanner(DPPlanner.Config(gamma=gamma, tol=tol, incremental_budget=0.5), n_states=S, n_actions=A)
-    modes = set()
+    planners = [
+        DPPlanner(DPPlanner.Config(gamma=gamma, tol=tol, **cfg), n_states=S, n_actions=A)
+        for cfg in ({}, {"replan": "incremental"}, {"replan": "sweep"},
+                    {"replan": "incremental", "incremental_budget": 0.05}, {"auto_frontier": 1.0})
+    ]  # fmt: skip
+    modes, fallbacks = set(), 0
     for _ in range(40):
         pred.update(*trial(rng))
         model = pred.planning_model()
-        for p in (inc, warm, tiny_budget):
+        for p in planners:
             p.plan(model)
             modes.add(p.stats["mode"])
+            fallbacks += p.stats["mode"].endswith("worklist") and not p.stats["worklist_finished"]
         cold = DPPlanner(DPPlanner.Config(gamma=gamma, tol=tol), n_states=S, n_actions=A)
         cold.plan(model)
         ref = np.array([cold.q_values(s) for s in range(S)])
-        for p in (inc, warm, tiny_budget):
+        for p in planners:
             q = np.array([p.q_values(s) for s in range(S)])
             # each is within tol of the fixed point, so within 2 tol of each other
             np.testing.assert_allclose(q, ref, atol=2 * tol)
-    assert {"incremental", "sweep", "incremental+sweep"} <= modes
+    assert {"sweep", "incremental+worklist", "auto+worklist"} <= modes
+    assert fallbacks > 0  # the tiny budget sent some re-plans back to sweeps
 
 
 def test_act_is_seeded_epsilon_greedy():

@@ -165,31 +165,34 @@ def _values(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, ga
 
 
 @njit(cache=True)
-def sweep(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, gamma, unknown, V, Vn):
-    """One synchronous value-iteration sweep of eq. 3 (V <- max_a Q); the largest change of V."""
+def sweep(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, gamma, unknown, V, Vn, change, theta):
+    """One synchronous value-iteration sweep of eq. 3 (V <- max_a Q). Returns the largest change
+    of V and how many states changed by more than ``theta``; ``change[s]`` gets |dV(s)|."""
     _values(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, gamma, unknown, V, Vn)
     delta = 0.0
+    n_moved = 0
     for i in range(active.shape[0]):
         s = active[i]
         d = abs(Vn[s] - V[s])
         delta = d if d > delta else delta
+        n_moved += d > theta
+        change[s] = d
         V[s] = Vn[s]
-    return delta
+    return delta, n_moved
 
 
 @njit(cache=True)
-def incremental(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, gamma, unknown, V, Vn,
-                state_ptr, state_rows, g_eptr, pred_ptr, pred, theta, budget):  # fmt: skip
-    """Warm re-planning: one sweep finds the states whose value moved by more than ``theta``;
-    then only their predecessors are backed up again, from a FIFO work list, until no state has
-    moved by more than ``theta`` since its predecessors were last backed up.
+def worklist(active, has_unknown, g_rbar, g_succ, g_sp, gamma, unknown, V, change,
+             state_ptr, state_rows, g_eptr, pred_ptr, pred, theta, budget):  # fmt: skip
+    """Finish a solve after a sweep whose per-state changes are ``change``: back up only the
+    predecessors of states that moved by more than ``theta``, from a FIFO work list, until no
+    state has moved by more than ``theta`` since its predecessors were last backed up.
 
     Every state then has a Bellman residual <= gamma * theta, the same stopping guarantee as a
     sweep with largest change <= theta. Returns (backups, finished); not finished when more than
     ``budget`` backups were needed (the caller then goes on with full sweeps from V).
     """
     S = V.shape[0]
-    _values(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, gamma, unknown, V, Vn)
     moved = np.zeros(S, np.float64)  # change of V(s) not yet propagated to its predecessors
     queued = np.zeros(S, np.bool_)
     queue = np.empty(S, np.int32)
@@ -198,9 +201,7 @@ def incremental(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp
     size = 0
     for i in range(active.shape[0]):
         s = active[i]
-        d = abs(Vn[s] - V[s])
-        V[s] = Vn[s]
-        if d > theta:
+        if change[s] > theta:
             for j in range(pred_ptr[s], pred_ptr[s + 1]):
                 p = pred[j]
                 if not queued[p]:
@@ -209,8 +210,8 @@ def incremental(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp
                     tail = tail + 1 if tail + 1 < S else 0
                     size += 1
         else:
-            moved[s] = d
-    backups = active.shape[0]
+            moved[s] = change[s]
+    backups = 0
     while size > 0:
         if backups > budget:
             return backups, False

@@ -103,11 +103,16 @@ class DPPlanner(Planner):
         gamma: float = Field(0.9, ge=0.0, lt=1.0, description="discount rate of eq. 3")
         tol: float = Field(1e-3, gt=0, description="bound on the error of V (sup norm) at convergence")
         max_sweeps: int = Field(10_000, ge=1, description="cap on value-iteration sweeps per plan()")
-        replan: Literal["sweep", "incremental"] = Field(
-            "sweep", description="warm re-plan by full sweeps from the previous V, or by a work list of changed states"
+        replan: Literal["auto", "sweep", "incremental"] = Field(
+            "auto",
+            description="warm re-plan: full sweeps from the previous V; a work list of changed states after one "
+            "sweep; or sweeps until the changing set is small and shrinking, then the work list",
+        )
+        auto_frontier: float = Field(
+            0.02, ge=0, le=1, description="auto: switch to the work list when at most this share of states still moves"
         )
         incremental_budget: float = Field(
-            1.0, gt=0, description="work-list backups allowed, in full sweeps' worth, before full sweeps take over"
+            0.5, gt=0, description="work-list backups allowed, in full sweeps' worth, before sweeps take over again"
         )
         unknown: Literal["value", "optimistic"] = Field(
             "value", description="worth of a (s, a) the model does not know: unknown_value, or r_max/(1-gamma)"
@@ -149,22 +154,35 @@ class DPPlanner(Planner):
         g, unk, V = self.gamma, self.unknown, self.V
         V[np.diff(cm.state_ptr) == 0] = unk  # states with no known action: every action is unknown
         Vn = np.empty_like(V)
-        backups, sweeps, mode, delta = 0, 0, "sweep", np.inf
-        if self._solved and self.config.replan == "incremental":
-            mode = "incremental"
-            budget = int((1.0 + self.config.incremental_budget) * max(1, len(cm.active)))
-            backups, finished = k.incremental(*args, g, unk, V, Vn, *cm.backup_args(), self.theta, budget)
-            if finished:
-                delta = 0.0
-            else:
-                mode = "incremental+sweep"
-        if delta > self.theta:
-            while sweeps < self.config.max_sweeps:
-                delta = k.sweep(*args, g, unk, V, Vn)
-                sweeps += 1
-                backups += len(cm.active)
-                if delta <= self.theta:
+        change = np.zeros_like(V)
+        cfg = self.config
+        mode = cfg.replan if self._solved else "sweep"  # a cold solve always sweeps
+        n_active = max(1, len(cm.active))
+        budget = int(cfg.incremental_budget * n_active)
+        backups, sweeps, delta, used_worklist, prev_moved = 0, 0, np.inf, False, 0
+        finished = False
+        while sweeps < cfg.max_sweeps:
+            delta, n_moved = k.sweep(*args, g, unk, V, Vn, change, self.theta)
+            sweeps += 1
+            backups += len(cm.active)
+            if delta <= self.theta:
+                break
+            # the work list pays when few states still move: at once ("incremental"), or once the
+            # moving set is small and no longer growing ("auto"; a growing set means a change that
+            # spreads to most states, where sweeps are cheaper per backup)
+            if not used_worklist and (
+                mode == "incremental"
+                or (mode == "auto" and n_moved <= cfg.auto_frontier * n_active and n_moved <= prev_moved)
+            ):
+                used_worklist = True
+                extra, finished = k.worklist(cm.active, cm.has_unknown, cm.g_rbar, cm.g_succ, cm.g_sp, g, unk, V,
+                                             change, *cm.backup_args(), self.theta, budget)  # fmt: skip
+                backups += extra
+                if finished:
+                    delta = 0.0
                     break
+            prev_moved = n_moved
+        mode = f"{mode}+worklist" if used_worklist else mode
         self._qrow = k.row_q(cm.state_rows, cm.bounds, cm.gdeg, cm.g_rbar, cm.g_succ, cm.g_sp, g, V)
         self._state_ptr = cm.state_ptr
         self._row_action = cm.row_action
@@ -179,6 +197,7 @@ class DPPlanner(Planner):
             "build_ms": (t1 - t0) * 1e3,
             "solve_ms": (t2 - t1) * 1e3,
             "rows": int(model.n_rows),
+            "worklist_finished": bool(used_worklist and finished),
         }
 
     # --- values and acting ----------------------------------------------------------------------
