@@ -245,12 +245,18 @@ def main() -> None:
     for gamma in (0.9, 0.99):
         p, t_cold = solve_cold(model, gamma, tol=1e-4)
         cold[gamma] = p
-        print(f"cold solve gamma {gamma}, tol 1e-4: {t_cold:.0f} ms, {p.stats['sweeps']} sweeps, converged {p.stats['converged']}", file=err)
+        print(
+            f"cold solve gamma {gamma}, tol 1e-4: {t_cold:.0f} ms, {p.stats['sweeps']} sweeps, converged {p.stats['converged']}",
+            file=err,
+        )
         report[f"cold_solve_ms_gamma{str(gamma).replace('.', '')}"] = round(t_cold, 1)
         report[f"cold_sweeps_gamma{str(gamma).replace('.', '')}"] = p.stats["sweeps"]
 
     mdp_ms, mdp_V = mdptoolbox_sweep_ms(model, 0.9, max(3, repeat // 4), check_iters=None if args.quick else 200)
-    print(f"mdptoolbox-hiive ValueIteration: {mdp_ms:.2f} ms per sweep (input check and iteration bound bypassed)", file=err)
+    print(
+        f"mdptoolbox-hiive ValueIteration: {mdp_ms:.2f} ms per sweep (input check and iteration bound bypassed)",
+        file=err,
+    )
     if mdp_V is not None:
         diff = float(np.max(np.abs(mdp_V - cold[0.9].V)))
         print(f"  its V after 200 sweeps vs dp (gamma 0.9): max |diff| = {diff:.2e}", file=err)

@@ -72,7 +72,11 @@ def main() -> None:
           f"model cache {parts['model_cache'] / n:.0f} B, dicts ~{parts['dicts'] / n:.0f} B)", file=sys.stderr)  # fmt: skip
     log = pred.experience()
     i = len(log["s"]) // 2
-    s1, a1, s21 = log["s"][i : i + 1].astype(np.int64), log["a"][i : i + 1].astype(np.int64), log["s2"][i : i + 1].astype(np.int64)
+    s1, a1, s21 = (
+        log["s"][i : i + 1].astype(np.int64),
+        log["a"][i : i + 1].astype(np.int64),
+        log["s2"][i : i + 1].astype(np.int64),
+    )
     unseen = (np.array([5]), np.array([3]), np.array([6]))
     prob_us = per_call_us(lambda: pred.prob(s1, a1, s21))
     prob_unseen_us = per_call_us(lambda: pred.prob(*unseen))

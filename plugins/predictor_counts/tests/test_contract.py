@@ -7,7 +7,9 @@ def test_contract_dirichlet():
 
 
 def test_contract_floor():
-    check_predictor(lambda: CountsPredictor(CountsPredictor.Config(prior="floor", floor=1e-3), n_states=40, n_actions=3, seed=0))
+    check_predictor(
+        lambda: CountsPredictor(CountsPredictor.Config(prior="floor", floor=1e-3), n_states=40, n_actions=3, seed=0)
+    )
 
 
 def test_registered(modlearn_plugins):

@@ -21,10 +21,10 @@ def make(**cfg):
 
 
 def brute_force(s, a, s2, r, t):
-    n_sa = Counter(zip(s.tolist(), a.tolist()))
-    n_sas = Counter(zip(s.tolist(), a.tolist(), s2.tolist()))
+    n_sa = Counter(zip(s.tolist(), a.tolist(), strict=False))
+    n_sas = Counter(zip(s.tolist(), a.tolist(), s2.tolist(), strict=False))
     edges = defaultdict(list)
-    for x in zip(s.tolist(), a.tolist(), s2.tolist(), t.tolist(), r.tolist()):
+    for x in zip(s.tolist(), a.tolist(), s2.tolist(), t.tolist(), r.tolist(), strict=False):
         edges[x[:4]].append(x[4])
     return n_sa, n_sas, edges
 
@@ -55,7 +55,7 @@ def test_prob_and_visits_match_counts(prior):
     assert v.tolist() == [n_sa[(x, y)] for x, y in zip(qs.tolist(), qa.tolist(), strict=True)]
     assert pred.visits(qs[:1], qa[:1]).tolist() == v[:1].tolist()
     # every seen (s, a): the smoothed law sums to 1 over all successors
-    for (x, y) in list(n_sa)[:10]:
+    for x, y in list(n_sa)[:10]:
         total = pred.prob(np.full(S, x), np.full(S, y), np.arange(S)).sum()
         assert abs(total - 1.0) < 1e-9
 
@@ -73,7 +73,7 @@ def test_planning_model_is_eq1_eq2_with_terminal_edges():
     n_sa, _, edges = brute_force(*exp)
     keys = model.row_state * A + model.row_action
     assert np.all(np.diff(keys) > 0)
-    assert set(zip(model.row_state.tolist(), model.row_action.tolist())) == set(n_sa)
+    assert set(zip(model.row_state.tolist(), model.row_action.tolist(), strict=False)) == set(n_sa)
     seen = {}
     for k in range(model.n_rows):
         x, y = int(model.row_state[k]), int(model.row_action[k])
@@ -90,7 +90,13 @@ def test_planning_model_is_eq1_eq2_with_terminal_edges():
 
 def test_same_s2_terminal_and_not():
     pred = make()
-    pred.update(np.array([1, 1, 1]), np.array([0, 0, 0]), np.array([2, 2, 2]), np.array([0.0, 1.0, 1.0]), np.array([False, True, True]))
+    pred.update(
+        np.array([1, 1, 1]),
+        np.array([0, 0, 0]),
+        np.array([2, 2, 2]),
+        np.array([0.0, 1.0, 1.0]),
+        np.array([False, True, True]),
+    )
     m = pred.planning_model()
     assert m.next_state.tolist() == [2, 2]
     assert m.terminal.tolist() == [False, True]

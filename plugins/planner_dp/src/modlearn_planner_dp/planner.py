@@ -47,7 +47,15 @@ def sorted_rows(model: PlanningModel):
     key = model.row_state.astype(np.int64) * A + model.row_action
     steps = np.diff(key)
     if np.all(steps > 0):
-        return model.row_state, model.row_action, model.indptr, model.next_state, model.prob, model.reward, model.terminal
+        return (
+            model.row_state,
+            model.row_action,
+            model.indptr,
+            model.next_state,
+            model.prob,
+            model.reward,
+            model.terminal,
+        )
     order = np.argsort(key, kind="stable")
     if np.any(np.diff(key[order]) == 0):
         raise ValueError("DPPlanner: the model has two rows for one (state, action)")
@@ -81,7 +89,16 @@ class CompactModel:
 
     def sweep_args(self):
         """The arrays of one sweep, in the order of ``kernels.sweep``."""
-        return (self.active, self.has_unknown, self.bounds, self.gdeg, self.g_rbar, self.g_state, self.g_succ, self.g_sp)
+        return (
+            self.active,
+            self.has_unknown,
+            self.bounds,
+            self.gdeg,
+            self.g_rbar,
+            self.g_state,
+            self.g_succ,
+            self.g_sp,
+        )
 
     def backup_args(self):
         """The extra arrays of single-state backups and the reverse index (``kernels.incremental``)."""
@@ -247,11 +264,25 @@ class DPPlanner(Planner):
         except Exception as exc:  # noqa: BLE001 -- zip, key and JSON errors alike
             raise ValueError(f"{path}: not a readable dp planner file ({exc})") from None
         if meta.get("magic") != _MAGIC or meta.get("version") != _VERSION:
-            raise ValueError(f"{path}: not a dp planner file of version {_VERSION} ({meta.get('magic')}, {meta.get('version')})")
+            raise ValueError(
+                f"{path}: not a dp planner file of version {_VERSION} ({meta.get('magic')}, {meta.get('version')})"
+            )
         if (meta["n_states"], meta["n_actions"]) != (self.n_states, self.n_actions):
-            raise ValueError(f"{path}: planner for {meta['n_states']} x {meta['n_actions']}, this one is {self.n_states} x {self.n_actions}")
+            raise ValueError(
+                f"{path}: planner for {meta['n_states']} x {meta['n_actions']}, this one is {self.n_states} x {self.n_actions}"
+            )
         V, sp, ra, q = arrays["V"], arrays["state_ptr"], arrays["row_action"], arrays["qrow"]
-        if V.shape != (self.n_states,) or sp.shape != (self.n_states + 1,) or ra.shape != q.shape or int(sp[-1]) != len(q):
+        if (
+            V.shape != (self.n_states,)
+            or sp.shape != (self.n_states + 1,)
+            or ra.shape != q.shape
+            or int(sp[-1]) != len(q)
+        ):
             raise ValueError(f"{path}: arrays of inconsistent shapes")
-        self.V, self._state_ptr, self._row_action, self._qrow = V.astype(np.float64), sp.astype(np.int64), ra.astype(np.int64), q
+        self.V, self._state_ptr, self._row_action, self._qrow = (
+            V.astype(np.float64),
+            sp.astype(np.int64),
+            ra.astype(np.int64),
+            q,
+        )
         self._solved = bool(meta["solved"])

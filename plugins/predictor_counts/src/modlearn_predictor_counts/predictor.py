@@ -220,8 +220,12 @@ class CountsPredictor(Predictor):
 
     def prob(self, state, action, next_state) -> np.ndarray:
         if len(state) <= _SMALL_BATCH:
-            return self._prob_small(np.asarray(state).tolist(), np.asarray(action).tolist(), np.asarray(next_state).tolist())
-        return self._prob_batch(np.asarray(state, np.int64), np.asarray(action, np.int64), np.asarray(next_state, np.int64))
+            return self._prob_small(
+                np.asarray(state).tolist(), np.asarray(action).tolist(), np.asarray(next_state).tolist()
+            )
+        return self._prob_batch(
+            np.asarray(state, np.int64), np.asarray(action, np.int64), np.asarray(next_state, np.int64)
+        )
 
     def _smooth(self, c, n):
         """Eq. 1 with the prior: counts c of s' out of n visits of (s, a), n > 0."""
@@ -262,7 +266,10 @@ class CountsPredictor(Predictor):
         if len(state) <= _SMALL_BATCH:
             A, n_pair = self.n_actions, self._n_pair
             return np.array(
-                [n_pair.get(si * A + ai, 0) for si, ai in zip(np.asarray(state).tolist(), np.asarray(action).tolist(), strict=True)],
+                [
+                    n_pair.get(si * A + ai, 0)
+                    for si, ai in zip(np.asarray(state).tolist(), np.asarray(action).tolist(), strict=True)
+                ],
                 dtype=np.int64,
             )
         pair = np.asarray(state, np.int64) * self.n_actions + np.asarray(action, np.int64)
@@ -312,8 +319,16 @@ class CountsPredictor(Predictor):
         model = 0
         if self._model is not None:
             m = self._model
-            model = sum(x.nbytes for x in (m.row_state, m.row_action, m.indptr, m.next_state, m.prob, m.reward, m.terminal))
-        return {"log": self._log.nbytes, "log_used": self._log.n * 14, "tables": tables, "dicts": dicts, "model_cache": model}
+            model = sum(
+                x.nbytes for x in (m.row_state, m.row_action, m.indptr, m.next_state, m.prob, m.reward, m.terminal)
+            )
+        return {
+            "log": self._log.nbytes,
+            "log_used": self._log.n * 14,
+            "tables": tables,
+            "dicts": dicts,
+            "model_cache": model,
+        }
 
     # --- files ----------------------------------------------------------------------------------
 
@@ -340,7 +355,9 @@ class CountsPredictor(Predictor):
         specs, offset = [], 0
         for name, arr in arrays.items():
             arr = np.ascontiguousarray(arr)
-            specs.append({"name": name, "dtype": arr.dtype.newbyteorder("<").str, "length": int(arr.shape[0]), "offset": offset})
+            specs.append(
+                {"name": name, "dtype": arr.dtype.newbyteorder("<").str, "length": int(arr.shape[0]), "offset": offset}
+            )
             offset += arr.nbytes
         header = {
             "n_states": self.n_states,
@@ -407,7 +424,9 @@ class CountsPredictor(Predictor):
             raise bad("checksum mismatch (the file is corrupted)")
         try:
             config = cls.Config.model_validate(header["config"])
-            pred = cls(config, n_states=int(header["n_states"]), n_actions=int(header["n_actions"]), seed=int(header["seed"]))
+            pred = cls(
+                config, n_states=int(header["n_states"]), n_actions=int(header["n_actions"]), seed=int(header["seed"])
+            )
             base = _PREAMBLE + hlen
             arrays = {}
             for spec in header["arrays"]:
@@ -443,7 +462,9 @@ class CountsPredictor(Predictor):
         sums = np.bincount(np.searchsorted(rkey, erow), weights=ecount, minlength=len(rkey))
         if not np.array_equal(sums.astype(np.int64), rn) or int(rn.sum()) != n:
             raise bad("pair counts are not the sums of their edge counts and the log's length")
-        self._log.append(s=arrays["log_s"], a=arrays["log_a"], s2=arrays["log_s2"], r=arrays["log_r"], term=arrays["log_term"])
+        self._log.append(
+            s=arrays["log_s"], a=arrays["log_a"], s2=arrays["log_s2"], r=arrays["log_r"], term=arrays["log_term"]
+        )
         self._rkey, self._rn, self._ekey, self._ecount, self._ersum = rkey, rn, ekey, ecount, ersum
         self._n_pair = dict(zip(rkey.tolist(), rn.tolist(), strict=True))
         n_succ: dict[int, int] = {}
