@@ -32,9 +32,9 @@ class PassingConfig(ComponentConfig):
     # --- start positions (Fig. 5)
     passer_start: Pose = (2.0, 0.7, math.pi / 2)
     ball_start: Point = (2.0, 1.5)
-    opponent_start: Pose = (2.0, 3.0, -math.pi / 2)
-    teammate_left: Point = (0.7, 4.3)
-    teammate_right: Point = (3.3, 4.3)
+    opponent_start: Pose = (2.0, 2.4, -math.pi / 2)
+    teammate_left: Point = (0.8, 2.8)
+    teammate_right: Point = (3.2, 2.8)
     start_position_noise: float = Field(0.0, ge=0, description="uniform +- noise on start x, y [m]")
     start_heading_noise: float = Field(0.0, ge=0, description="uniform +- noise on start headings [rad]")
 
@@ -60,7 +60,7 @@ class PassingConfig(ComponentConfig):
     reception_radius: float = Field(0.6, gt=0, description="reception zone around a teammate [m]")
     reward_success: float = 1.0
     reward_failure: float = 0.0
-    step_cost: float = Field(0.0, ge=0, description="subtracted per camera frame")
+    step_cost: float = Field(0.0005, ge=0, description="subtracted per camera frame")
 
     # --- timing
     frame_dt: float = Field(0.033, gt=0, description="camera frame period = decision period [s]")

@@ -1,4 +1,5 @@
-"""The modlearn plugin: registers the passing environment and the opponent policies.
+"""The modlearn plugin: registers the passing environment, the opponent policies and the
+hardware-in-the-loop perception sources (``sim``, ``sim_camera``).
 
 Importing this module does not import pymunk (the environment imports it when built).
 """
@@ -10,6 +11,7 @@ from typing import TYPE_CHECKING
 from modlearn import hookimpl
 
 from modlearn_sim_pymunk.env import PassingEnv
+from modlearn_sim_pymunk.hil import SimCameraPerception, SimPerception
 from modlearn_sim_pymunk.opponents import BUILTIN_POLICIES
 
 if TYPE_CHECKING:
@@ -20,6 +22,8 @@ if TYPE_CHECKING:
 @hookimpl
 def modlearn_register_components(registry: Registry) -> None:
     registry.add(PassingEnv)
+    registry.add(SimPerception)
+    registry.add(SimCameraPerception)
     for name, cls in BUILTIN_POLICIES.items():
         registry.add_object("opponent_policy", name, cls)
 
