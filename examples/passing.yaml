@@ -13,7 +13,9 @@ agent:
     kind: counts
   planner:
     kind: dp
-    gamma: 0.9
+    gamma: 0.99
+    epsilon: 0.2
+    epsilon_visits: 30
   gate:
     kind: paper
     window: 10

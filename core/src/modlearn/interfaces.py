@@ -123,6 +123,8 @@ class PlanningModel:
     with probability ``prob[e]`` and expected reward ``reward[e]``; if ``terminal[e]`` the trial
     ends there and the successor's value is 0. Each row's probabilities sum to 1. Pairs that are
     not rows are *unknown* to the model; the planner decides what they are worth.
+    ``row_visits[k]``, when given, is the evidence behind row ``k`` (stored transitions), for
+    planners whose exploration depends on how well a state is known.
     """
 
     n_states: int
@@ -134,6 +136,7 @@ class PlanningModel:
     prob: np.ndarray  # float64 (E,)
     reward: np.ndarray  # float64 (E,)
     terminal: np.ndarray  # bool (E,)
+    row_visits: np.ndarray | None = None  # float or int (K,), optional
 
     @property
     def n_rows(self) -> int:
@@ -146,6 +149,8 @@ class PlanningModel:
             raise ValueError("PlanningModel: row arrays and indptr disagree in length")
         if int(self.indptr[0]) != 0 or int(self.indptr[-1]) != e or np.any(np.diff(self.indptr) < 1):
             raise ValueError("PlanningModel: indptr must start at 0, end at n_edges and give each row an edge")
+        if self.row_visits is not None and self.row_visits.shape != (k,):
+            raise ValueError(f"PlanningModel: row_visits has {self.row_visits.shape}, expected ({k},)")
         for name in ("prob", "reward", "terminal"):
             if getattr(self, name).shape != (e,):
                 raise ValueError(f"PlanningModel: {name} has {getattr(self, name).shape}, expected ({e},)")

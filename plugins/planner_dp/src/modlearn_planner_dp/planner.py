@@ -137,6 +137,12 @@ class DPPlanner(Planner):
         unknown_value: float = Field(0.0, description="with unknown='value': Q of an unknown (s, a)")
         r_max: float = Field(1.0, description="with unknown='optimistic': the largest one-step reward")
         epsilon: float = Field(0.1, ge=0.0, le=1.0, description="probability of a uniformly random action in act()")
+        epsilon_visits: float | None = Field(
+            None,
+            gt=0,
+            description="if set (c), exploration fades with how well the state is known: "
+            "epsilon(s) = epsilon * c / (c + n(s)), n(s) = the model's transitions from s (row_visits)",
+        )
 
     def __init__(self, config: Config | None = None, *, n_states: int, n_actions: int, seed: int = 0) -> None:
         super().__init__(config)
@@ -154,6 +160,7 @@ class DPPlanner(Planner):
         self._state_ptr = np.zeros(self.n_states + 1, np.int64)
         self._row_action = np.zeros(0, np.int64)
         self._qrow = np.zeros(0, np.float64)
+        self._state_visits = np.zeros(self.n_states, np.float64)
         self.stats: dict[str, float | int | bool | str] = {}
 
     # --- planning -------------------------------------------------------------------------------
@@ -203,6 +210,8 @@ class DPPlanner(Planner):
         self._qrow = k.row_q(cm.state_rows, cm.bounds, cm.gdeg, cm.g_rbar, cm.g_succ, cm.g_sp, g, V)
         self._state_ptr = cm.state_ptr
         self._row_action = cm.row_action
+        if model.row_visits is not None:
+            self._state_visits = np.bincount(model.row_state, weights=model.row_visits, minlength=self.n_states)
         self._solved = True
         t2 = time.perf_counter()
         self.stats = {
@@ -226,9 +235,19 @@ class DPPlanner(Planner):
             q[self._row_action[lo:hi]] = self._qrow[lo:hi]
         return q
 
+    def epsilon(self, state: int) -> float:
+        """The exploration probability in ``state``."""
+        c = self.config.epsilon_visits
+        if c is None:
+            return self.config.epsilon
+        return self.config.epsilon * c / (c + float(self._state_visits[state]))
+
+    def reseed(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
     def act(self, state: int, *, explore: bool = True) -> int:
         rng = self.rng
-        if explore and self.config.epsilon > 0 and rng.random() < self.config.epsilon:
+        if explore and self.config.epsilon > 0 and rng.random() < self.epsilon(int(state)):
             return int(rng.integers(self.n_actions))
         q = self.q_values(int(state))
         m = q.max()

@@ -305,7 +305,8 @@ class CountsPredictor(Predictor):
         row_state, row_action, indptr, next_state, terminal, deg = self._structure
         prob = self._ecount / np.repeat(self._rn, deg)  # eq. 1
         reward = self._ersum / self._ecount  # eq. 2
-        self._model = PlanningModel(S, A, row_state, row_action, indptr, next_state, prob, reward, terminal)
+        self._model = PlanningModel(S, A, row_state, row_action, indptr, next_state, prob, reward, terminal,
+                                    row_visits=self._rn)  # fmt: skip
         return self._model
 
     # --- memory ---------------------------------------------------------------------------------

@@ -1,0 +1,35 @@
+# Deploy a trained run over CAN in hardware-in-the-loop mode: the CAN drive talks to the motor
+# controllers (here their emulator: `modlearn deploy ... --emulate`), the emulated wheel speeds
+# move the passer in the pymunk simulator, and the simulator is the camera.
+#
+#   modlearn train examples/passing.yaml --max-trials 30 --run-dir /tmp/r --quiet
+#   modlearn deploy examples/deploy_can_hil.yaml --run /tmp/r --emulate
+#
+# On a real robot: interface socketcan, channel can0, and a camera perception instead of `sim`.
+rate_hz: 30            # the camera rate (the simulator's frame is 33 ms)
+episodes: 3            # trials of the simulator; null: run until Ctrl-C or duration_s
+duration_s: 60
+seed: 0
+hold_action: true      # as in training: keep an action until the state changes
+hold_max_frames: 10
+auto_kick: true        # request a kick when the ball is in the kick region (the paper's kicker)
+actions: {max_speed: 0.8, max_omega: 2.0}   # must match the simulator the agent learnt in
+drive:
+  kind: can
+  interface: virtual   # python-can's in-process bus; socketcan + vcan0/can0 across processes
+  channel: modlearn-hil
+  bitrate: 1000000
+  profile: generic     # or odrive (one node per wheel axis, see odrive.node_ids)
+  kinematics:
+    wheel_angles_deg: [60, 180, 300]
+    wheel_distance: 0.17
+    wheel_radius: 0.03
+    gear_ratio: 1.0
+    invert: [false, false, false]
+  limits: {max_speed: 1.2, max_omega: 3.0, max_accel: 3.0, max_angular_accel: 12.0, max_motor_speed: 60.0}
+  kicker: {message: kick, pulse_ms: 20}
+  watchdog_s: 0.1
+  heartbeat_timeout_s: 0.5
+perception:
+  kind: sim            # or sim_camera: the rendered omni image through the colour-blob detector
+  opponent_policy: block_right
