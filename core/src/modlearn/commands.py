@@ -163,3 +163,4 @@ def fig7_command(
         out.print(f"{name:>20}: stage success {stages}  modules {c['final_modules']}  "
                   f"sel.acc {c['stage3_selection_accuracy']}")  # fmt: skip
     out.print(f"wrote {output / 'summary.json'} and {output / 'fig7.png'}")
+from modlearn import deploy  # noqa: E402,F401

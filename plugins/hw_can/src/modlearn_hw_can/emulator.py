@@ -63,6 +63,7 @@ class MotorControllerEmulator:
         self.last_command_rx = 0.0  # perf_counter of the last velocity command received
         self._errors = 0
         self._hb = 0
+        self._kick_event = False  # a kick is reported at once, not at the next heartbeat
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -134,7 +135,8 @@ class MotorControllerEmulator:
                 next_fb += fb
                 if next_fb < now:
                     next_fb = now + fb
-            if now >= next_hb:
+            if now >= next_hb or (self._kick_event and self.generic):
+                self._kick_event = False
                 self._send_heartbeat()
                 next_hb += hb
                 if next_hb < now:
@@ -209,6 +211,7 @@ class MotorControllerEmulator:
             if f.name == "KICK":
                 if not self.estop:
                     self.kicks += 1
+                    self._kick_event = True
             elif self.generic:
                 self._handle_generic(f, now)
             else:

@@ -1,0 +1,343 @@
+"""Deployment: the trained modular agent (gate included) drives a robot made of a Drive and a
+Perception (:mod:`modlearn.hardware`), at the camera rate, with a live status line.
+
+A deploy config names the two components and the loop options::
+
+    rate_hz: 30                  # the camera rate; one cycle per frame
+    episodes: 3                  # stop after this many episodes (a simulator's trials); null: no limit
+    drive: {kind: can, interface: virtual, channel: hil0, profile: generic}
+    perception: {kind: sim, opponent_policy: block_right}
+
+Each cycle is read -> update -> write (:class:`modlearn.hardware.RobotEnvironment`): the drive
+and the perception read (a simulating perception is first actuated with the drive's measured
+velocity: hardware-in-the-loop), the agent decides (a new decision when the discrete state
+changes or ``hold_max_frames`` frames passed, as in training with ``hold_action``), and the
+drive writes. Ctrl-C, the end of ``duration_s``, a DEAD drive or any exception stop the wheels,
+deactivate and clean up both components (and stop the emulator of ``--emulate``).
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
+
+from modlearn.cli import app, fail, out
+from modlearn.config import ConfigError, _format_errors, _slot_union, read_yaml
+from modlearn.hardware import Health, Observation, RobotEnvironment, TernaryActions
+from modlearn.learner import ModularAgent
+from modlearn.plugins import Plugins, get_plugins
+from modlearn.registry import Registry
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ActionsConfig(_Strict):
+    """The velocities of the 27 actions (must match the simulator the agent was trained in)."""
+
+    max_speed: float = Field(0.8, gt=0, description="|x_d| = |y_d| of actions +-1 [m/s]")
+    max_omega: float = Field(2.0, gt=0, description="|w_d| of actions +-1 [rad/s]")
+
+
+def deploy_model(registry: Registry) -> type[BaseModel]:
+    """The ``DeployConfig`` model for the drives and perceptions in ``registry``."""
+    return create_model(
+        "DeployConfig",
+        __config__=ConfigDict(extra="forbid", frozen=True),
+        rate_hz=(float, Field(30.0, gt=0, le=1000, description="control-loop rate: the camera rate [Hz]")),
+        duration_s=(float | None, Field(None, gt=0, description="stop after this long (null: no limit)")),
+        episodes=(int | None, Field(1, ge=1, description="stop after this many episodes (null: no limit)")),
+        seed=(int, Field(0, ge=0, description="seed of the first episode")),
+        hold_action=(bool, Field(True, description="keep an action until the state changes (as in training)")),
+        hold_max_frames=(int, Field(10, ge=1, description="with hold_action: decide at least this often")),
+        auto_kick=(bool, Field(True, description="kick whenever the perception says the ball is kickable")),
+        actions=(ActionsConfig, ActionsConfig()),
+        drive=(_slot_union(registry, "drive"), ...),
+        perception=(_slot_union(registry, "perception"), ...),
+    )
+
+
+def validate_deploy_config(data: Any, registry: Registry, *, source: str = "<deploy config>", root: Any = None) -> Any:
+    model = deploy_model(registry)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: the top level must be a mapping of keys, got {type(data).__name__}")
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(_format_errors(exc, model, data, source, root)) from None
+
+
+def load_deploy_config(path: str | Path, registry: Registry) -> Any:
+    data, root = read_yaml(path)
+    return validate_deploy_config(data, registry, source=str(path), root=root)
+
+
+def load_agent(run_dir: Path, plugins: Plugins) -> tuple[ModularAgent, int, int]:
+    """The run's agent from its checkpoint, greedy and not learning; (agent, n_states, n_actions)."""
+    from modlearn.training import load_run_config, read_checkpoint
+
+    if not (run_dir / "config.yaml").exists():
+        raise ValueError(f"{run_dir}: not a run directory (no config.yaml)")
+    cfg = load_run_config(run_dir, plugins)
+    env = plugins.registry.build(cfg.environment, "environment")
+    n_states, n_actions = int(env.n_states), int(env.n_actions)
+    env.close()
+    agent = ModularAgent(cfg.agent, plugins.registry, n_states=n_states, n_actions=n_actions, seed=cfg.seed)
+    if read_checkpoint(run_dir, agent) == 0:
+        raise ValueError(f"{run_dir}: the run has no checkpoint to deploy")
+    agent.learning = False
+    agent.feed_left = 0
+    return agent, n_states, n_actions
+
+
+def precise_wait(deadline: float) -> None:
+    """Sleep until ``perf_counter() >= deadline``: a coarse sleep, then a short yielding spin."""
+    rem = deadline - time.perf_counter()
+    if rem > 0.0015:
+        time.sleep(rem - 0.0012)
+    while time.perf_counter() < deadline:
+        time.sleep(0)
+
+
+def percentile_ms(values: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values) * 1000.0, q)) if values else 0.0
+
+
+@dataclass
+class LoopStats:
+    """What the loop measured so far (periods and latencies in seconds)."""
+
+    period: float
+    cycles: int = 0
+    overruns: int = 0
+    periods: list[float] = field(default_factory=list)
+    latencies: list[float] = field(default_factory=list)
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+    kick_requests: int = 0
+    selected: int = 0
+    modules_used: set[int] = field(default_factory=set)
+    last: Any = None  # the last CycleResult
+
+    def jitter(self) -> list[float]:
+        return [abs(p - self.period) for p in self.periods]
+
+    def summary(self) -> dict[str, Any]:
+        j = self.jitter()
+        rate = 1.0 / float(np.mean(self.periods)) if self.periods else 0.0
+        return {
+            "cycles": self.cycles,
+            "rate_hz": round(rate, 3),
+            "overruns": self.overruns,
+            "p50_jitter_ms": round(percentile_ms(j, 50), 4),
+            "p99_jitter_ms": round(percentile_ms(j, 99), 4),
+            "max_jitter_ms": round(max(j) * 1000, 4) if j else 0.0,
+            "p50_latency_ms": round(percentile_ms(self.latencies, 50), 4),
+            "p99_latency_ms": round(percentile_ms(self.latencies, 99), 4),
+            "kick_requests": self.kick_requests,
+            "modules_used": sorted(self.modules_used),
+            "episodes": self.episodes,
+        }
+
+
+class Deployment:
+    """A trained agent, a robot (drive + perception), optionally the drive's emulator."""
+
+    def __init__(self, cfg: Any, agent: ModularAgent, plugins: Plugins, *, emulate: bool = False) -> None:
+        self.cfg = cfg
+        self.agent = agent
+        reg = plugins.registry
+        self.drive = reg.build(cfg.drive, "drive")
+        self.perception = reg.build(cfg.perception, "perception")
+        n_states = getattr(self.perception, "n_states", agent.n_states)
+        if n_states != agent.n_states:
+            raise ValueError(f"perception '{cfg.perception.kind}' has {n_states} states, the agent {agent.n_states}")
+        if agent.n_actions != TernaryActions.n_actions:
+            raise ValueError(f"the agent has {agent.n_actions} actions; deployment drives the 27 ternary velocities")
+        self.actions = TernaryActions(cfg.actions.max_speed, cfg.actions.max_omega)
+        self.robot = RobotEnvironment(self.drive, self.perception, auto_kick=cfg.auto_kick)
+        self.emulator = self.drive.make_emulator() if emulate else None
+        self.status = "not started"
+
+    def run(
+        self,
+        *,
+        duration_s: float | None = None,
+        on_cycle: Callable[[LoopStats], None] | None = None,
+        stop: threading.Event | None = None,
+    ) -> dict[str, Any]:
+        """Run until the episodes, the duration, ``stop``, a fault or Ctrl-C; always stop the
+        wheels and deactivate. Returns the summary (``status`` says why it ended)."""
+        cfg = self.cfg
+        duration_s = duration_s if duration_s is not None else cfg.duration_s
+        stats = LoopStats(period=1.0 / cfg.rate_hz)
+        agent, actions = self.agent, self.actions
+        self.status = "running"
+        try:
+            if self.emulator is not None:
+                self.emulator.start()
+            self.robot.start()
+            episode = 0
+            obs = self.robot.reset(seed=cfg.seed)
+            agent.begin_trial(episode)
+            decided, action, held = obs.state, agent.act(obs.state, explore=False), 0
+            start = last = time.perf_counter()
+            deadline = start
+            while True:
+                if stop is not None and stop.is_set():
+                    self.status = "stopped"
+                    break
+                if duration_s is not None and time.perf_counter() - start >= duration_s:
+                    self.status = "completed"
+                    break
+                deadline += stats.period
+                if deadline < time.perf_counter():  # overrun: do not try to catch up
+                    stats.overruns += 1
+                    deadline = time.perf_counter()
+                precise_wait(deadline)
+                now = time.perf_counter()
+                stats.periods.append(now - last)
+                last = now
+                obs = self.robot.sense(now)
+                if obs.done:
+                    stats.episodes.append(self._episode_record(episode, obs))
+                    episode += 1
+                    if cfg.episodes is not None and episode >= cfg.episodes:
+                        self.status = "completed"
+                        break
+                    obs = self.robot.reset(seed=cfg.seed + episode)
+                    agent.begin_trial(episode)
+                    decided, action, held = obs.state, agent.act(obs.state, explore=False), 0
+                else:
+                    held += 1
+                    if not cfg.hold_action or obs.state != decided or held >= cfg.hold_max_frames:
+                        res = agent.observe(decided, action, obs.state, 0.0, False)
+                        stats.selected = res.selected
+                        decided, action, held = obs.state, agent.act(obs.state, explore=False), 0
+                stats.modules_used.add(agent.active)
+                result = self.robot.act(obs, actions.velocity(action), now)
+                stats.cycles += 1
+                stats.kick_requests += int(result.kick)
+                stats.latencies.append(result.frame_sent - obs.stamp)
+                stats.last = result
+                if on_cycle is not None:
+                    on_cycle(stats)
+                if result.status.health is Health.DEAD:
+                    self.status = "fault: " + "; ".join(result.status.errors[-2:])
+                    break
+        except KeyboardInterrupt:
+            self.status = "interrupted"
+        except Exception as exc:
+            self.status = f"fault: {type(exc).__name__}: {exc}"
+        finally:
+            self._shutdown()
+        summary = stats.summary()
+        summary["status"] = self.status
+        final = self.drive.status()
+        summary["drive"] = {"health": final.health.name, "estop": final.estop, "errors": list(final.errors),
+                            "kicks": final.kicks, "counters": dict(final.counters)}  # fmt: skip
+        return summary
+
+    def _episode_record(self, episode: int, obs: Observation) -> dict[str, Any]:
+        outcome = obs.info.get("outcome")
+        name = getattr(outcome, "name", str(outcome)).lower()
+        return {"episode": episode, "outcome": name, "frames": obs.info.get("frames"), "kicks": obs.info.get("kicks")}
+
+    def _shutdown(self) -> None:
+        try:
+            self.robot.stop()
+        finally:
+            if self.emulator is not None:
+                self.emulator.stop()
+
+
+def status_line(stats: LoopStats) -> str:
+    r = stats.last
+    recent = stats.periods[-60:]
+    rate = 1.0 / float(np.mean(recent)) if recent else 0.0
+    jit = percentile_ms([abs(p - stats.period) for p in recent], 99)
+    st = r.status if r is not None else None
+    wheels = " ".join(f"{w:+6.1f}" for w in (st.wheel_speeds if st else ()))
+    health = st.health.name if st else "-"
+    estop = " ESTOP" if st is not None and st.estop else ""
+    return (f"rate {rate:5.1f} Hz  jitter p99 {jit:5.2f} ms  module {stats.selected}  wheels [{wheels}] rad/s  "
+            f"health {health}{estop}  episodes {len(stats.episodes)}  kicks {st.kicks if st else 0}")  # fmt: skip
+
+
+@app.command("deploy")
+def deploy_command(
+    config: Annotated[Path, typer.Argument(help="a deploy YAML (drive, perception, loop options)")],
+    run: Annotated[Path, typer.Option("--run", help="the run directory whose checkpoint is deployed")],
+    emulate: Annotated[bool, typer.Option("--emulate", help="run the drive's device emulator in this process")] = False,
+    duration: Annotated[float | None, typer.Option("--duration", help="stop after S seconds")] = None,
+    rate: Annotated[float | None, typer.Option("--rate", help="control-loop rate [Hz] (default: the config's)")] = None,
+    episodes: Annotated[int | None, typer.Option("--episodes", help="stop after N episodes")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="no live status line")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
+) -> None:
+    """Drive the robot with a trained run's agent (gate included) at the camera rate.
+
+    Ctrl-C or any fault stops the wheels and deactivates. The 'virtual' CAN interface reaches
+    only this process: use --emulate for dry runs (or a SocketCAN vcan channel across processes).
+    """
+    from rich.live import Live
+    from rich.text import Text
+
+    plugins = get_plugins()
+    try:
+        cfg = load_deploy_config(config, plugins.registry)
+        updates = {k: v for k, v in (("rate_hz", rate), ("episodes", episodes)) if v is not None}
+        if updates:
+            cfg = validate_deploy_config({**cfg.model_dump(mode="json"), **updates}, plugins.registry, source=str(config))
+        agent, _, _ = load_agent(run, plugins)
+        dep = Deployment(cfg, agent, plugins, emulate=emulate)
+    except ConfigError as exc:
+        fail(str(exc))
+        return
+    except ValueError as exc:
+        fail(f"error: {exc}")
+        return
+    if duration is None and cfg.duration_s is None and cfg.episodes is None:
+        out.print("running until Ctrl-C")
+    with Live(Text("starting"), console=out, refresh_per_second=5, transient=False, auto_refresh=not quiet,
+              redirect_stdout=False) if not quiet else _NoLive() as live:  # fmt: skip
+        last = [0.0]
+
+        def on_cycle(stats: LoopStats) -> None:
+            now = time.perf_counter()
+            if now - last[0] >= 0.2:
+                last[0] = now
+                live.update(Text(status_line(stats)))
+
+        summary = dep.run(duration_s=duration, on_cycle=None if quiet else on_cycle)
+    if as_json:
+        print(json.dumps(summary, indent=2, default=str))
+    else:
+        outcomes = ", ".join(e["outcome"] for e in summary["episodes"]) or "-"
+        out.print(f"{summary['status']}: {summary['cycles']} cycles at {summary['rate_hz']:.1f} Hz, jitter p50 "
+                  f"{summary['p50_jitter_ms']:.2f} / p99 {summary['p99_jitter_ms']:.2f} ms, episodes: {outcomes}, "
+                  f"kicks {summary['drive']['kicks']}, drive {summary['drive']['health']}", markup=False)  # fmt: skip
+    if summary["status"].startswith("fault"):
+        raise typer.Exit(1)
+    if summary["status"] == "interrupted":
+        raise typer.Exit(130)
+
+
+class _NoLive:
+    def __enter__(self) -> _NoLive:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        pass
+
+    def update(self, *args: Any) -> None:
+        pass
