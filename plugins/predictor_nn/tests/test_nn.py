@@ -1,0 +1,180 @@
+import json
+import zipfile
+
+import numpy as np
+import pytest
+from modlearn_predictor_nn import FORMAT_VERSION, NeuralPredictor
+
+SHAPE = (6, 6, 4)
+S, A = int(np.prod(SHAPE)), 3
+
+
+def make(**cfg):
+    seed = cfg.pop("seed", 0)
+    cfg.setdefault("state_shape", SHAPE)
+    return NeuralPredictor(NeuralPredictor.Config(**cfg), n_states=S, n_actions=A, seed=seed)
+
+
+def grid_experience(rng, n, states=None):
+    """Action 0 moves x+1, 1 moves y+1, 2 stays (components clipped); z is copied; at x=5 the
+    trial ends with reward 1."""
+    if states is None:
+        states = rng.integers(0, S, n)
+    x, y, z = np.unravel_index(states, SHAPE)
+    a = rng.integers(0, A, len(states))
+    x2 = np.where(a == 0, np.minimum(x + 1, 5), x)
+    y2 = np.where(a == 1, np.minimum(y + 1, 5), y)
+    s2 = np.ravel_multi_index((x2, y2, z), SHAPE)
+    t = x2 == 5
+    r = np.where(t, 1.0, -0.01)
+    return np.asarray(states, np.int64), a.astype(np.int64), s2.astype(np.int64), r, t
+
+
+def test_generalises_to_unseen_pairs():
+    rng = np.random.default_rng(1)
+    seen = rng.permutation(S)[: S // 2]
+    pred = make(min_steps=60, max_steps=60)
+    for _ in range(6):
+        pred.update(*grid_experience(rng, 200, rng.choice(seen, 200)))
+    unseen = np.setdiff1d(np.arange(S), seen)
+    s, a, s2, _, _ = grid_experience(rng, len(unseen), unseen)
+    assert np.all(pred.visits(s, a) == 0)
+    p = pred.prob(s, a, s2)
+    # a count model gives 1/S to every successor of a never-seen pair
+    assert np.exp(np.mean(np.log(p))) > 20 / S
+    assert np.median(p) > 0.3
+
+
+def test_small_and_batched_paths_agree():
+    rng = np.random.default_rng(2)
+    pred = make()
+    pred.update(*grid_experience(rng, 300))
+    s, a, s2, _, _ = grid_experience(rng, 40)
+    batched = pred.prob(s, a, s2)
+    small = np.concatenate([pred.prob(s[i : i + 1], a[i : i + 1], s2[i : i + 1]) for i in range(40)])
+    assert np.allclose(batched, small, rtol=1e-10)
+    total = pred.prob(np.full(S, s[0]), np.full(S, a[0]), np.arange(S)).sum()
+    assert total == pytest.approx(1.0, abs=1e-9)
+
+
+def test_visits_are_exact_counts():
+    rng = np.random.default_rng(3)
+    pred = make()
+    s, a, s2, r, t = grid_experience(rng, 500)
+    pred.update(s, a, s2, r, t)
+    pairs = s * A + a
+    v = pred.visits(np.arange(S).repeat(A), np.tile(np.arange(A), S))
+    assert np.array_equal(v, np.bincount(pairs, minlength=S * A))
+
+
+def test_deterministic_with_seed_and_differs_across_seeds():
+    rng = np.random.default_rng(4)
+    data = grid_experience(rng, 400)
+    q = grid_experience(rng, 50)[:3]
+    p1, p2, p3 = make(seed=7), make(seed=7), make(seed=8)
+    for p in (p1, p2, p3):
+        p.update(*data)
+    assert np.array_equal(p1.prob(*q), p2.prob(*q))
+    assert not np.array_equal(p1.network_prob(*q), p3.network_prob(*q))
+
+
+def test_planning_model_rows_and_truncation():
+    rng = np.random.default_rng(5)
+    pred = make(plan_max_successors=4, plan_mass=0.9, min_steps=80)
+    s, a, s2, r, t = grid_experience(rng, 600)
+    pred.update(s, a, s2, r, t)
+    m = pred.planning_model()
+    m.validate()
+    rows = set(zip(m.row_state.tolist(), m.row_action.tolist(), strict=True))
+    assert rows == set(zip(s.tolist(), a.tolist(), strict=True))
+    assert np.all(np.diff(m.row_state * A + m.row_action) > 0)
+    # observed rewards on observed edges (eq. 2); terminal edges carry reward 1
+    assert np.allclose(m.reward[m.terminal & (m.prob > 0.2)], 1.0, atol=0.2)
+    assert pred.planning_model() is m
+    wide = make(plan_rows="visited_states", min_steps=80)
+    wide.update(s, a, s2, r, t)
+    mw = wide.planning_model()
+    mw.validate()
+    assert mw.n_rows == len(np.unique(s)) * A
+    counts_only = make(plan_prior_mass=0.0)
+    counts_only.update(s, a, s2, r, t)
+    mc = counts_only.planning_model()
+    e = np.unique((s * A + a) * S * 2 + s2 * 2 + t)
+    assert len(mc.next_state) == len(e)
+
+
+def test_save_load_resumes_exactly(tmp_path):
+    rng = np.random.default_rng(6)
+    first, second = grid_experience(rng, 300), grid_experience(rng, 200)
+    q = grid_experience(rng, 30)[:3]
+    a = make()
+    a.update(*first)
+    a.save(tmp_path / "m.nn")
+    b = NeuralPredictor.load(tmp_path / "m.nn")
+    assert np.array_equal(a.prob(*q), b.prob(*q))
+    assert b.n_transitions == 300 and b.train_steps == a.train_steps
+    a.update(*second)
+    b.update(*second)
+    assert np.allclose(a.prob(*q), b.prob(*q), rtol=1e-12)
+    assert list(tmp_path.iterdir()) == [tmp_path / "m.nn"]
+
+
+def _rewrite(src, dst, change):
+    with zipfile.ZipFile(src) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    change(members)
+    with zipfile.ZipFile(dst, "w") as z:
+        for n, b in members.items():
+            z.writestr(n, b)
+
+
+def test_bad_checkpoints_name_the_file(tmp_path):
+    rng = np.random.default_rng(7)
+    pred = make()
+    pred.update(*grid_experience(rng, 100))
+    good = tmp_path / "good.nn"
+    pred.save(good)
+
+    def meta_change(**kv):
+        def change(members):
+            meta = json.loads(members["meta.json"])
+            for k, v in kv.items():
+                if k == "hidden":
+                    meta["config"]["hidden"] = v
+                else:
+                    meta[k] = v
+            members["meta.json"] = json.dumps(meta).encode()
+
+        return change
+
+    cases = {
+        "version": meta_change(version=FORMAT_VERSION + 1),
+        "foreign": meta_change(format="something else"),
+        "mismatch": meta_change(hidden=32),
+        "count": meta_change(n_transitions=99),
+        "no_net": lambda m: m.pop("net.pt"),
+        "bad_net": lambda m: m.__setitem__("net.pt", m["net.pt"][:100]),
+    }
+    for name, change in cases.items():
+        bad = tmp_path / f"{name}.nn"
+        _rewrite(good, bad, change)
+        with pytest.raises(ValueError, match=str(bad.name)):
+            NeuralPredictor.load(bad)
+    data = good.read_bytes()
+    flipped = bytearray(data)
+    flipped[len(data) // 3] ^= 0xFF
+    (tmp_path / "flipped.nn").write_bytes(bytes(flipped))
+    with pytest.raises(ValueError, match="flipped.nn"):
+        NeuralPredictor.load(tmp_path / "flipped.nn")
+    with pytest.raises(ValueError, match="missing.nn"):
+        NeuralPredictor.load(tmp_path / "missing.nn")
+
+
+def test_update_validates_inputs():
+    pred = make()
+    with pytest.raises(ValueError, match="range"):
+        pred.update(np.array([S]), np.array([0]), np.array([0]), np.array([0.0]), np.array([False]))
+    with pytest.raises(ValueError, match="range"):
+        pred.update(np.array([0]), np.array([A]), np.array([0]), np.array([0.0]), np.array([False]))
+    with pytest.raises(ValueError, match="length"):
+        pred.update(np.array([0, 1]), np.array([0]), np.array([0]), np.array([0.0]), np.array([False]))
