@@ -1,0 +1,124 @@
+"""End to end: train briefly in simulation, deploy the run over python-can's virtual bus in
+hardware-in-the-loop mode (CAN drive -> emulated motor controllers -> wheel feedback -> the
+simulated passer; the simulator is the camera), and the ball gets kicked through a CAN kick."""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+
+import pytest
+import yaml
+from modlearn.config import ConfigError, load_config
+from modlearn.deploy import Deployment, load_agent, load_deploy_config
+from modlearn.plugins import get_plugins
+from modlearn.training import train
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory) -> Path:
+    plugins = get_plugins()
+    cfg = load_config(ROOT / "examples" / "passing.yaml", plugins.registry)
+    run_dir = tmp_path_factory.mktemp("run")
+    train(cfg, run_dir=run_dir, plugins=plugins, stop_after=200)
+    return run_dir
+
+
+def deploy_cfg(tmp_path: Path, channel: str, **extra) -> Path:
+    data = yaml.safe_load((ROOT / "examples" / "deploy_can_hil.yaml").read_text())
+    data["drive"]["channel"] = channel
+    data.update(extra)
+    path = tmp_path / "deploy.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize("profile", ["generic", "odrive"])
+def test_trained_agent_kicks_the_ball_over_the_virtual_bus(trained_run, tmp_path, profile):
+    before = threading.active_count()
+    plugins = get_plugins()
+    path = deploy_cfg(tmp_path, f"e2e-{profile}", episodes=4, duration_s=30)
+    cfg = load_deploy_config(path, plugins.registry)
+    if profile == "odrive":
+        drive = {**cfg.drive.model_dump(mode="json"), "profile": "odrive", "kicker": {"message": "relay", "frame_id": 0x7F0}}
+        cfg = cfg.model_copy(update={"drive": type(cfg.drive).model_validate(drive)})
+    agent, _, _ = load_agent(trained_run, plugins)
+    dep = Deployment(cfg, agent, plugins, emulate=True)
+    stop = threading.Event()
+    kicked_at: list[int] = []
+    ball_speed: list[float] = []
+
+    def on_cycle(stats):
+        env = dep.perception.env
+        if env.kicks > 0:
+            kicked_at.append(stats.cycles)
+            ball_speed.append(float(sum(v * v for v in env.view.ball_velocity) ** 0.5))
+            if len(kicked_at) >= 5:
+                stop.set()  # the kicked ball is rolling: enough
+
+    summary = dep.run(on_cycle=on_cycle, stop=stop)
+    assert summary["status"] in ("stopped", "completed"), summary["status"]
+    assert kicked_at or any(e["kicks"] for e in summary["episodes"]), summary["episodes"]
+    assert not ball_speed or max(ball_speed) > 1.0  # a kick, not a push
+    assert dep.emulator.kicks > 0  # the kick went over the bus
+    assert summary["kick_requests"] > 0 and summary["drive"]["kicks"] > 0
+    assert summary["drive"]["health"] in ("OK", "DEGRADED") and not summary["drive"]["estop"]
+    assert summary["p99_jitter_ms"] < 10 and 25 < summary["rate_hz"] < 35
+    assert dep.drive.lifecycle.value == "unconfigured" and dep.perception.lifecycle.value == "unconfigured"
+    assert threading.active_count() == before
+
+
+def test_fault_stops_the_wheels_and_deactivates(trained_run, tmp_path):
+    plugins = get_plugins()
+    cfg = load_deploy_config(deploy_cfg(tmp_path, "e2e-fault", episodes=None, duration_s=5), plugins.registry)
+    agent, _, _ = load_agent(trained_run, plugins)
+    dep = Deployment(cfg, agent, plugins, emulate=True)
+    seen = []
+
+    def on_cycle(stats):
+        seen.append(stats.cycles)
+        if stats.cycles == 20:
+            dep.emulator.silent.add(0)  # the controller dies
+        if stats.cycles == 60:
+            raise AssertionError("the loop should have stopped on the lost heartbeat")
+
+    summary = dep.run(on_cycle=on_cycle)
+    assert summary["status"].startswith("fault") and "heartbeat" in summary["status"]
+    assert summary["drive"]["health"] == "DEAD"
+    assert max(abs(t) for t in dep.emulator.motor_targets) == 0.0
+    assert dep.drive.lifecycle.value == "unconfigured"
+
+
+def test_deploy_command(trained_run, tmp_path):
+    from modlearn.cli import app
+    from typer.testing import CliRunner
+
+    path = deploy_cfg(tmp_path, "e2e-cli", episodes=None, duration_s=None)
+    res = CliRunner().invoke(app, ["deploy", str(path), "--run", str(trained_run), "--emulate", "--duration", "1",
+                                   "--quiet", "--json"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.output[res.output.index("{"):])
+    assert summary["status"] == "completed" and summary["cycles"] > 20
+
+
+def test_deploy_config_errors(tmp_path):
+    plugins = get_plugins()
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("rate_hz: 30\ndrive:\n  kind: can\n  chanel: x\nperception:\n  kind: simm\n")
+    with pytest.raises(ConfigError) as info:
+        load_deploy_config(bad, plugins.registry)
+    msg = str(info.value)
+    assert "line 4" in msg and "drive.chanel" in msg and "Did you mean 'channel'" in msg
+    assert "unknown kind 'simm'" in msg and "Did you mean 'sim'" in msg
+
+
+def test_deploy_command_bad_input_exits_2(tmp_path):
+    from modlearn.cli import app
+    from typer.testing import CliRunner
+
+    path = deploy_cfg(tmp_path, "e2e-bad")
+    res = CliRunner().invoke(app, ["deploy", str(path), "--run", str(tmp_path / "nope")])
+    assert res.exit_code == 2 and "not a run directory" in res.output
