@@ -23,4 +23,4 @@ agent:
 schedule:
   - {trials: 250, opponent: block_right}
   - {trials: 250, opponent: block_left}
-  - {trials: 500, opponent: random}
+  - {trials: 500, opponent: random, choices: [block_left, block_right]}

@@ -21,7 +21,16 @@ MONO = {"agent": {"max_modules": 1, "new_module": {"enabled": False}}}
 
 
 def _no_schedule(base: dict[str, Any]) -> dict[str, Any]:
-    return {"schedule": [{"trials": sum(s["trials"] for s in base["schedule"]), "opponent": "random"}]}
+    """All trials random per trial, over the policies the base schedule uses."""
+    names: list[str] = []
+    for st in base["schedule"]:
+        for name in st.get("choices") or [st["opponent"]]:
+            if name != "random" and name not in names:
+                names.append(name)
+    stage: dict[str, Any] = {"trials": sum(s["trials"] for s in base["schedule"]), "opponent": "random"}
+    if names:
+        stage["choices"] = names
+    return {"schedule": [stage]}
 
 
 #: Fig. 7's conditions as changes to the base config (``None`` = the schedule is replaced).

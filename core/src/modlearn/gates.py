@@ -10,7 +10,7 @@
 from __future__ import annotations
 
 from collections import deque
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
@@ -22,18 +22,24 @@ from modlearn.interfaces import ComponentConfig, Gate, GateDecision, GateInput
 class PaperGateConfig(ComponentConfig):
     window: int = Field(10, ge=1, description="T: how many recent transitions the gate signal covers")
     lam: float = Field(1.0, gt=0, description="lambda: the scale of each transition's probability")
-    bad_threshold: float = Field(
-        0.05,
-        gt=0,
-        lt=1,
-        description="every module predicts badly when each one's mean p over its evidence in the window "
-        "is below this (so every g_i < exp(lambda * T * bad_threshold))",
-    )
     min_visits: int = Field(
         2, ge=1, description="a step is evidence about a module only if the module saw its (s, a) this often"
     )
-    min_evidence: int = Field(5, ge=1, description="steps of evidence each module needs before all_bad")
+    min_evidence: int = Field(5, ge=1, description="evidence steps in the trial each module needs before all_bad")
     keep_selection: bool = Field(True, description="a new trial starts with the last trial's module")
+    new_module_test: Literal["novelty", "signal"] = Field(
+        "novelty",
+        description="how 'all gating signals are small' is decided: 'signal' thresholds each module's "
+        "windowed signal (every g_i < exp(lambda T signal_threshold)); 'novelty' tests, per module, whether "
+        "successors it never saw from well-known (s, a) come more often than its own experience predicts",
+    )
+    signal_threshold: float = Field(0.05, gt=0, lt=1, description="'signal': mean p below which g_i is small")
+    novel_rate: float = Field(
+        0.5, gt=0, lt=1, description="'novelty': rate of never-seen successors under a changed opponent"
+    )
+    alarm_odds: float = Field(100.0, gt=1, description="'novelty': likelihood ratio at which a module is wrong")
+    concentration: float = Field(1.0, gt=0, description="'novelty': initial alpha of a module's successor novelty")
+    memory: int = Field(4000, ge=10, description="'novelty': evidence steps each module learns alpha from")
 
 
 class PaperGate(Gate):
@@ -41,10 +47,24 @@ class PaperGate(Gate):
 
     log g_i = lambda * sum_{t=-T+1..0} p_i^t
 
-    and selects argmax_i g_i (ties to the current module). Section 3.4's "all gating signals are
-    small" is measured on that unnormalised signal, restricted to steps where the module has
-    experience of (s, a) (``min_visits``), so that an unseen state does not count as a new
-    opponent.
+    and selects argmax_i g_i (ties to the current module).
+
+    Section 3.4 adds a module when "all gating signals g_i become small". Both tests count only
+    steps where the module has experience of (s, a) (``min_visits``), so that an unseen state --
+    novelty of the state, not of the opponent -- does not count against a module:
+
+    * ``signal``: every module's mean p over its evidence in the window is below
+      ``signal_threshold``. In an aliased state space a right model often gives its observed
+      transitions only p ~ 0.3 (the successor distribution is wide), so the level of g_i tells a
+      right model from a wrong one poorly.
+    * ``novelty`` (default): a transition is novel to module i when the module expects fewer than
+      half an occurrence of it in its N = visits(s, a) tries (p_i (N + 1) < 1/2). If the module is
+      right, novel successors come as new tables in a Chinese restaurant process,
+      P(novel | N) = alpha_i / (N + alpha_i), with alpha_i learned from the trials the module
+      explained best; under a changed opponent they come at ``novel_rate``. A CUSUM of the
+      log-likelihood ratio, reset at each trial (the opponent keeps its policy within a trial),
+      says a module is wrong when it passes log(``alarm_odds``); all gates are small when every
+      module is wrong. A novel successor after many visits is strong evidence; after few, weak.
     """
 
     kind: ClassVar[str] = "paper"
@@ -55,41 +75,114 @@ class PaperGate(Gate):
         self.n_modules = 0
         self._selected = 0
         self._window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.config.window)
+        self._alpha: list[float] = []
+        self._memory: list[deque[tuple[float, bool]]] = []  # (N, novel) of evidence steps, per module
+        self._trial: list[list[tuple[float, bool]]] = []
+        self._cusum = np.zeros(0)
+        self._n_ev = np.zeros(0)
+        self._alarmed = False
+
+    @staticmethod
+    def _fit_alpha(steps: deque[tuple[float, bool]], alpha: float) -> float:
+        """alpha with sum_t alpha / (N_t + alpha) = number of novel steps (moment matching)."""
+        if len(steps) < 20:
+            return alpha
+        n = np.array([x[0] for x in steps])
+        k = float(sum(x[1] for x in steps))
+        lo, hi = 1e-3, 1e3
+        if k <= 0:
+            return lo
+        for _ in range(40):  # bisection in log space; the expectation grows with alpha
+            mid = float(np.sqrt(lo * hi))
+            if np.sum(mid / (n + mid)) < k:
+                lo = mid
+            else:
+                hi = mid
+        return float(np.sqrt(lo * hi))
+
+    def _learn(self) -> None:
+        """After a trial without alarm, the module whose evidence was least novel learns from it."""
+        if self._alarmed or not self.n_modules:
+            return
+        rates = [
+            (sum(nv for _, nv in t) / len(t)) if len(t) >= self.config.min_evidence else np.inf for t in self._trial
+        ]
+        i = int(np.argmin(rates))
+        if not np.isfinite(rates[i]):
+            return
+        self._memory[i].extend(self._trial[i])
+        self._alpha[i] = self._fit_alpha(self._memory[i], self._alpha[i])
 
     def begin_trial(self) -> None:
+        self._learn()
         self._window.clear()
+        self._trial = [[] for _ in range(self.n_modules)]
+        self._cusum = np.zeros(self.n_modules)
+        self._n_ev = np.zeros(self.n_modules)
+        self._alarmed = False
         if not self.config.keep_selection:
             self._selected = 0
 
     def add_module(self) -> None:
         self.n_modules += 1
         self._window.clear()  # the new module has no history in the window
+        self._alpha.append(self.config.concentration)
+        self._memory.append(deque(maxlen=self.config.memory))
+        self._trial.append([])
+        self._cusum = np.append(self._cusum, 0.0)
+        self._n_ev = np.append(self._n_ev, 0.0)
 
     def current(self) -> int:
         return self._selected
 
+    def _novelty_alarm(self, p: np.ndarray, visits: np.ndarray, seen: np.ndarray) -> bool:
+        c = self.config
+        alpha = np.array(self._alpha)
+        novel = p * (visits + 1) < 0.5
+        p_same = alpha / (visits + alpha)  # P(novel successor | the module is right), CRP
+        llr = np.where(novel, np.log(c.novel_rate / p_same), np.log((1 - c.novel_rate) / (1 - p_same)))
+        self._cusum = np.where(seen, np.maximum(0.0, self._cusum + llr), self._cusum)
+        self._n_ev += seen
+        for i in np.flatnonzero(seen):
+            self._trial[i].append((float(visits[i]), bool(novel[i])))
+        return bool(np.all(self._n_ev >= c.min_evidence) and np.all(self._cusum > np.log(c.alarm_odds)))
+
     def step(self, observation: GateInput) -> GateDecision:
         c = self.config
         p = np.asarray(observation.prob, dtype=float)
-        seen = np.asarray(observation.visits) >= c.min_visits
+        visits = np.asarray(observation.visits, dtype=float)
+        seen = visits >= c.min_visits
         self._window.append((p, seen))
         probs = np.stack([w[0] for w in self._window])
-        evidence = np.stack([w[1] for w in self._window])
         log_g = c.lam * probs.sum(axis=0)  # g_i = prod_t exp(lambda p_i^t)
-        best = float(log_g.max())
-        if log_g[self._selected] < best - 1e-12:
+        if log_g[self._selected] < float(log_g.max()) - 1e-12:
             self._selected = int(np.argmax(log_g))
-        n_ev = evidence.sum(axis=0)
-        mean_seen = np.where(n_ev > 0, (probs * evidence).sum(axis=0) / np.maximum(n_ev, 1), 1.0)
-        all_bad = bool(np.all(n_ev >= c.min_evidence) and np.all(mean_seen < c.bad_threshold))
+        if c.new_module_test == "novelty":
+            all_bad = self._novelty_alarm(p, visits, seen)
+        else:
+            evidence = np.stack([w[1] for w in self._window])
+            n_ev = evidence.sum(axis=0)
+            self._n_ev += seen
+            mean_seen = np.where(n_ev > 0, (probs * evidence).sum(axis=0) / np.maximum(n_ev, 1), 1.0)
+            all_bad = bool(np.all(self._n_ev >= c.min_evidence) and np.all(mean_seen < c.signal_threshold))
+        self._alarmed |= all_bad
         return GateDecision(self._selected, all_bad, log_g)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"selected": self._selected, "n_modules": self.n_modules}
+        return {"selected": self._selected, "n_modules": self.n_modules, "alpha": list(self._alpha),
+                "memory": [[list(x) for x in m] for m in self._memory]}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self._selected = int(state["selected"])
-        self.n_modules = int(state.get("n_modules", self.n_modules))
+        n = int(state.get("n_modules", self.n_modules))
+        self.n_modules = 0
+        self._alpha, self._memory = [], []
+        self._cusum, self._n_ev = np.zeros(0), np.zeros(0)
+        for _ in range(n):
+            self.add_module()
+        self._alpha = [float(a) for a in state.get("alpha", self._alpha)]
+        for m, saved in zip(self._memory, state.get("memory", []), strict=False):
+            m.extend((float(v), bool(nv)) for v, nv in saved)
 
 
 class BayesGateConfig(ComponentConfig):
