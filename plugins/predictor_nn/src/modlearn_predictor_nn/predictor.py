@@ -143,6 +143,7 @@ class NeuralPredictor(Predictor):
         for g, size in zip(self.groups, self.group_sizes, strict=True):
             sub = np.stack(np.unravel_index(np.arange(size), tuple(shape[i] for i in g)), axis=1)
             self._contrib.append((sub * strides[list(g)]).sum(axis=1).astype(np.int64))
+        self._gidx_cols = [col.tolist() for col in self._gidx]  # the same as lists, for the size-1 path
         self._gstart = np.concatenate([[0], np.cumsum(self.group_sizes)]).astype(np.int64)
         self._rng = np.random.default_rng(self.seed)
         self._log = {k: np.zeros(0, dt) for k, dt in zip(_LOG_COLS, (np.int64, np.int64, np.int64, np.float64, bool),
@@ -286,13 +287,30 @@ class NeuralPredictor(Predictor):
         if tab is None:
             A = self.n_actions
             logp, _, _, _ = self._forward(np.array([key // A]), np.array([key % A]))
-            tab = [np.exp(lp[0]) for lp in logp]
+            tab = [np.exp(lp[0]).tolist() for lp in logp]
             self._cache[key] = tab
         return tab
 
     # --- the gate's view ------------------------------------------------------------------------
 
+    def _prob_one(self, s: int, a: int, s2: int) -> float:
+        """The size-1 hot path: a cached table lookup per factor, no numpy machinery."""
+        k = s * self.n_actions + a
+        q = 1.0
+        for tab, col in zip(self._tables(k), self._gidx_cols, strict=True):
+            q *= tab[col[s2]]
+        if self.config.combine == "network":
+            return max(q, _TINY)
+        n = self._n_pair.get(k, 0)
+        c = self._n_succ.get(k * self.n_states + s2, 0) if n else 0
+        m = self.config.prior_mass
+        return max((c + m * q) / (n + m), _TINY)
+
     def prob(self, state, action, next_state) -> np.ndarray:
+        if len(state) == 1:
+            s, a, s2 = int(state[0]), int(action[0]), int(next_state[0])
+            if 0 <= s < self.n_states and 0 <= a < self.n_actions and 0 <= s2 < self.n_states:
+                return np.array([self._prob_one(s, a, s2)])
         s = np.asarray(state, np.int64).ravel()
         a = np.asarray(action, np.int64).ravel()
         s2 = np.asarray(next_state, np.int64).ravel()
@@ -317,13 +335,15 @@ class NeuralPredictor(Predictor):
         return np.maximum((c + m * q) / (n + m), _TINY)
 
     def visits(self, state, action) -> np.ndarray:
+        if len(state) == 1:
+            return np.array([self._n_pair.get(int(state[0]) * self.n_actions + int(action[0]), 0)], np.int64)
         keys = (np.asarray(state, np.int64).ravel() * self.n_actions + np.asarray(action, np.int64).ravel()).tolist()
         n_pair = self._n_pair
         return np.array([n_pair.get(k, 0) for k in keys], np.int64)
 
     # --- the planner's view ---------------------------------------------------------------------
 
-    def _network_successors(self, s: np.ndarray, a: np.ndarray):
+    def network_successors(self, s: np.ndarray, a: np.ndarray):
         """Per row, the network's top successors (s', terminal): (row, next_state, terminal, q, reward),
         truncated to ``plan_mass`` (at most ``plan_max_successors``) and renormalised."""
         cfg = self.config
@@ -380,7 +400,7 @@ class NeuralPredictor(Predictor):
         )
         m = cfg.plan_prior_mass
         if m > 0 and len(rows):
-            r_i, ns, tm, q, rw = self._network_successors(rows // A, rows % A)
+            r_i, ns, tm, q, rw = self.network_successors(rows // A, rows % A)
             ekeys.append((rows[r_i] * S + ns) * 2 + tm)
             ecount.append(np.zeros(len(q)))
             ersum.append(np.zeros(len(q)))
