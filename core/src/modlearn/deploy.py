@@ -18,6 +18,8 @@ deactivate and clean up both components (and stop the emulator of ``--emulate``)
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
 import threading
 import time
@@ -109,6 +111,25 @@ def precise_wait(deadline: float) -> None:
         time.sleep(0)
 
 
+@contextlib.contextmanager
+def no_gc_pauses(switch_interval_s: float = 0.0005):
+    """Timing for the control loop: the cyclic garbage collector stays out of the timed loop
+    (it runs between episodes), and a short GIL switch interval gets the GIL back to the loop
+    quickly from the receive, watchdog and emulator threads."""
+    import sys
+
+    was, old = gc.isenabled(), sys.getswitchinterval()
+    gc.collect()
+    gc.disable()
+    sys.setswitchinterval(switch_interval_s)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
+        if was:
+            gc.enable()
+
+
 def percentile_ms(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values) * 1000.0, q)) if values else 0.0
 
@@ -180,8 +201,13 @@ class Deployment:
         cfg = self.cfg
         duration_s = duration_s if duration_s is not None else cfg.duration_s
         stats = LoopStats(period=1.0 / cfg.rate_hz)
-        agent, actions = self.agent, self.actions
         self.status = "running"
+        with no_gc_pauses():
+            return self._run(stats, duration_s, on_cycle, stop)
+
+    def _run(self, stats: LoopStats, duration_s: float | None, on_cycle: Callable[[LoopStats], None] | None,
+             stop: threading.Event | None) -> dict[str, Any]:  # fmt: skip
+        cfg, agent, actions = self.cfg, self.agent, self.actions
         try:
             if self.emulator is not None:
                 self.emulator.start()
@@ -214,6 +240,7 @@ class Deployment:
                     if cfg.episodes is not None and episode >= cfg.episodes:
                         self.status = "completed"
                         break
+                    gc.collect()
                     obs = self.robot.reset(seed=cfg.seed + episode)
                     agent.begin_trial(episode)
                     decided, action, held = obs.state, agent.act(obs.state, explore=False), 0
