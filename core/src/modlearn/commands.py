@@ -164,3 +164,4 @@ def fig7_command(
                   f"sel.acc {c['stage3_selection_accuracy']}")  # fmt: skip
     out.print(f"wrote {output / 'summary.json'} and {output / 'fig7.png'}")
 from modlearn import deploy  # noqa: E402,F401
+from modlearn import scaffold  # noqa: E402,F401

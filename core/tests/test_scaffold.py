@@ -1,0 +1,105 @@
+"""``modlearn plugin new``: every slot's generated plugin installs, loads and passes its own tests."""
+
+import filecmp
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from modlearn import scaffold
+
+ROOT = Path(__file__).resolve().parents[2]
+MODLEARN = [sys.executable, "-c", "from modlearn.cli import main; main()"]
+
+
+def run(cmd, cwd=None, pythonpath=None, timeout=120):
+    env = dict(os.environ, COLUMNS="200")
+    if pythonpath:
+        env["PYTHONPATH"] = os.pathsep.join([str(pythonpath), env.get("PYTHONPATH", "")])
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def test_packaged_template_is_the_repository_template():
+    """plugins/_template is the source; the core ships a byte-identical copy."""
+    ours, packaged = ROOT / "plugins" / "_template", Path(scaffold.template_root())
+
+    def compare(cmp, rel=""):
+        problems = [f"only in {cmp.left}: {n}" for n in cmp.left_only if n != "__pycache__"]
+        problems += [f"only in {cmp.right}: {n}" for n in cmp.right_only if n != "__pycache__"]
+        problems += [f"differs: {rel}{n}" for n in cmp.diff_files]
+        for name, sub in cmp.subdirs.items():
+            if name != "__pycache__":
+                problems += compare(sub, f"{rel}{name}/")
+        return problems
+
+    problems = compare(filecmp.dircmp(ours, packaged))
+    assert not problems, "\n".join(problems) + "\nrun: rm -rf core/src/modlearn/templates/plugin && " \
+        "cp -r plugins/_template core/src/modlearn/templates/plugin"
+
+
+def test_template_is_neither_a_plugin_nor_a_test_directory():
+    tmpl = ROOT / "plugins" / "_template"
+    assert not (tmpl / "src").exists()  # tests/test_boundaries.py lists plugins/*/src
+    assert not list(tmpl.rglob("*.py")), "template files must end in .tmpl so pytest does not collect them"
+
+
+@pytest.mark.parametrize("slot", scaffold.SLOTS)
+def test_generated_plugin_installs_loads_and_its_tests_pass(slot, tmp_path):
+    name = f"my_{slot}"
+    res = run(MODLEARN + ["plugin", "new", name, "--kind", slot, "--dir", str(tmp_path)])
+    assert res.returncode == 0, res.stderr
+    root = tmp_path / name
+    assert "{{" not in "".join(p.read_text() for p in root.rglob("*") if p.is_file())
+    site = tmp_path / "site"
+    res = run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
+               "--disable-pip-version-check", "--target", str(site), str(root)])  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    ep = next(site.glob("*.dist-info")) / "entry_points.txt"
+    assert f"{name} = modlearn_{name}.plugin" in ep.read_text()
+
+    res = run(MODLEARN + ["plugins"], pythonpath=site)
+    row = next(line for line in res.stdout.splitlines() if f" {name} " in line)
+    assert "loaded" in row and f"{slot}:{name}" in row and "0.1.0" in row
+
+    res = run([sys.executable, "-m", "pytest", "-q", "-p", "no:randomly", "-p", "no:cacheprovider", "tests"],
+              cwd=root, pythonpath=site)  # fmt: skip
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert " passed" in res.stdout and "failed" not in res.stdout
+
+
+def test_generated_names_and_layout(tmp_path):
+    result = scaffold.generate("windowed", "gate", tmp_path)
+    rel = sorted(str(p.relative_to(result.root)) for p in result.files)
+    assert rel == ["README.md", "pyproject.toml", "src/modlearn_windowed/__init__.py",
+                   "src/modlearn_windowed/component.py", "src/modlearn_windowed/plugin.py",
+                   "tests/test_component.py", "tests/test_plugin.py"]  # fmt: skip
+    assert result.fields["class_name"] == "WindowedGate"
+    assert 'windowed = "modlearn_windowed.plugin"' in (result.root / "pyproject.toml").read_text()
+    plugin_py = (result.root / "src/modlearn_windowed/plugin.py").read_text()
+    assert "import numpy" not in plugin_py.split("def modlearn_register_components")[0]  # light entry module
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["Bad-Name"], "lower case"),
+        (["ok_name", "--kind", "optimizer"], "unknown kind 'optimizer'"),
+        (["class"], "Python keyword"),
+    ],
+)
+def test_bad_input_exits_2_with_a_message(args, message, tmp_path):
+    res = run(MODLEARN + ["plugin", "new", *args, "--dir", str(tmp_path)])
+    assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr
+
+
+def test_refuses_to_overwrite(tmp_path):
+    scaffold.generate("twice", "planner", tmp_path)
+    res = run(MODLEARN + ["plugin", "new", "twice", "--kind", "planner", "--dir", str(tmp_path)])
+    assert res.returncode == 2 and "exists" in res.stderr
+    scaffold.generate("twice", "planner", tmp_path, force=True)
+
+
+def test_unknown_template_field_is_an_error():
+    with pytest.raises(scaffold.ScaffoldError, match="nope"):
+        scaffold.render("x {{nope}}", {"name": "a"})
