@@ -13,7 +13,7 @@ def test_toys_pass_the_kit():
 
 
 def test_paper_gate_passes_the_kit():
-    check_gate(lambda: PaperGate(PaperGate.Config(window=10)))
+    check_gate(lambda: PaperGate(PaperGate.Config(window=10, min_trials=0)))
 
 
 def test_kit_catches_a_broken_predictor():

@@ -40,6 +40,15 @@ class PaperGateConfig(ComponentConfig):
     alarm_odds: float = Field(100.0, gt=1, description="'novelty': likelihood ratio at which a module is wrong")
     concentration: float = Field(1.0, gt=0, description="'novelty': initial alpha of a module's successor novelty")
     memory: int = Field(4000, ge=10, description="'novelty': evidence steps each module learns alpha from")
+    min_trials: int = Field(
+        50,
+        ge=0,
+        description="a module is judged only after it was the selected one in this many trials: a young "
+        "model has too few experiences to evaluate its fitness (paper, section 4.2)",
+    )
+    carry: float = Field(
+        0.5, ge=0, le=1, description="'novelty': share of a module's CUSUM carried into the next trial"
+    )
 
 
 class PaperGate(Gate):
@@ -62,9 +71,11 @@ class PaperGate(Gate):
       right, novel successors come as new tables in a Chinese restaurant process,
       P(novel | N) = alpha_i / (N + alpha_i), with alpha_i learned from the trials the module
       explained best; under a changed opponent they come at ``novel_rate``. A CUSUM of the
-      log-likelihood ratio, reset at each trial (the opponent keeps its policy within a trial),
-      says a module is wrong when it passes log(``alarm_odds``); all gates are small when every
-      module is wrong. A novel successor after many visits is strong evidence; after few, weak.
+      log-likelihood ratio says a module is wrong when it passes log(``alarm_odds``); all gates
+      are small when every module is wrong. Between trials the CUSUM keeps the share ``carry``
+      (the opponent keeps its policy within a trial and may change after it), so evidence from
+      consecutive trials adds up while isolated surprises fade. A novel successor after many
+      visits is strong evidence; after few, weak.
     """
 
     kind: ClassVar[str] = "paper"
@@ -80,18 +91,19 @@ class PaperGate(Gate):
         self._trial: list[list[tuple[float, bool]]] = []
         self._cusum = np.zeros(0)
         self._n_ev = np.zeros(0)
+        self._novel_seen: set[tuple[int, int, int]] = set()
+        self._trials_selected = np.zeros(0, dtype=int)  # trials in which each module was selected most
+        self._steps_selected = np.zeros(0, dtype=int)
         self._alarmed = False
 
     @staticmethod
     def _fit_alpha(steps: deque[tuple[float, bool]], alpha: float) -> float:
         """alpha with sum_t alpha / (N_t + alpha) = number of novel steps (moment matching)."""
-        if len(steps) < 20:
+        if len(steps) < 500:  # too little experience: keep the prior
             return alpha
         n = np.array([x[0] for x in steps])
-        k = float(sum(x[1] for x in steps))
-        lo, hi = 1e-3, 1e3
-        if k <= 0:
-            return lo
+        k = float(sum(x[1] for x in steps)) + 1.0  # one pseudo-novelty: alpha never collapses to 0
+        lo, hi = 1e-2, 1e3
         for _ in range(40):  # bisection in log space; the expectation grows with alpha
             mid = float(np.sqrt(lo * hi))
             if np.sum(mid / (n + mid)) < k:
@@ -115,9 +127,13 @@ class PaperGate(Gate):
 
     def begin_trial(self) -> None:
         self._learn()
+        if self._steps_selected.any():
+            self._trials_selected[int(np.argmax(self._steps_selected))] += 1
+        self._steps_selected[:] = 0
         self._window.clear()
         self._trial = [[] for _ in range(self.n_modules)]
-        self._cusum = np.zeros(self.n_modules)
+        self._novel_seen.clear()
+        self._cusum = self._cusum * self.config.carry
         self._n_ev = np.zeros(self.n_modules)
         self._alarmed = False
         if not self.config.keep_selection:
@@ -131,21 +147,34 @@ class PaperGate(Gate):
         self._trial.append([])
         self._cusum = np.append(self._cusum, 0.0)
         self._n_ev = np.append(self._n_ev, 0.0)
+        self._trials_selected = np.append(self._trials_selected, 0)
+        self._steps_selected = np.append(self._steps_selected, 0)
 
     def current(self) -> int:
         return self._selected
 
-    def _novelty_alarm(self, p: np.ndarray, visits: np.ndarray, seen: np.ndarray) -> bool:
+    def _novelty_alarm(
+        self, p: np.ndarray, visits: np.ndarray, seen: np.ndarray, transition: tuple[int, int, int] | None
+    ) -> bool:
         c = self.config
         alpha = np.array(self._alpha)
         novel = p * (visits + 1) < 0.5
+        if transition is not None and novel.any():
+            # the models change only between trials: the same novel transition again in this trial
+            # is the same evidence, not more
+            if transition in self._novel_seen:
+                seen = seen & ~novel
+            self._novel_seen.add(transition)
         p_same = alpha / (visits + alpha)  # P(novel successor | the module is right), CRP
         llr = np.where(novel, np.log(c.novel_rate / p_same), np.log((1 - c.novel_rate) / (1 - p_same)))
         self._cusum = np.where(seen, np.maximum(0.0, self._cusum + llr), self._cusum)
         self._n_ev += seen
         for i in np.flatnonzero(seen):
             self._trial[i].append((float(visits[i]), bool(novel[i])))
-        return bool(np.all(self._n_ev >= c.min_evidence) and np.all(self._cusum > np.log(c.alarm_odds)))
+        mature = self._trials_selected >= c.min_trials
+        return bool(
+            np.all(mature) and np.all(self._n_ev >= c.min_evidence) and np.all(self._cusum > np.log(c.alarm_odds))
+        )
 
     def step(self, observation: GateInput) -> GateDecision:
         c = self.config
@@ -157,8 +186,9 @@ class PaperGate(Gate):
         log_g = c.lam * probs.sum(axis=0)  # g_i = prod_t exp(lambda p_i^t)
         if log_g[self._selected] < float(log_g.max()) - 1e-12:
             self._selected = int(np.argmax(log_g))
+        self._steps_selected[self._selected] += 1
         if c.new_module_test == "novelty":
-            all_bad = self._novelty_alarm(p, visits, seen)
+            all_bad = self._novelty_alarm(p, visits, seen, observation.transition)
         else:
             evidence = np.stack([w[1] for w in self._window])
             n_ev = evidence.sum(axis=0)
@@ -170,6 +200,7 @@ class PaperGate(Gate):
 
     def state_dict(self) -> dict[str, Any]:
         return {"selected": self._selected, "n_modules": self.n_modules, "alpha": list(self._alpha),
+                "trials_selected": self._trials_selected.tolist(), "cusum": self._cusum.tolist(),
                 "memory": [[list(x) for x in m] for m in self._memory]}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -181,6 +212,8 @@ class PaperGate(Gate):
         for _ in range(n):
             self.add_module()
         self._alpha = [float(a) for a in state.get("alpha", self._alpha)]
+        self._trials_selected = np.array(state.get("trials_selected", self._trials_selected), dtype=int)
+        self._cusum = np.array(state.get("cusum", self._cusum), dtype=float)
         for m, saved in zip(self._memory, state.get("memory", []), strict=False):
             m.extend((float(v), bool(nv)) for v, nv in saved)
 

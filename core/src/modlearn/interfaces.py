@@ -259,12 +259,14 @@ class GateInput:
     ``prob[i]`` is module i's P(s_t | s_{t-1}, a_{t-1}) of the transition just observed;
     ``visits[i]`` is module i's evidence for (s_{t-1}, a_{t-1}) (0 = never seen).
     ``opponent_policy`` is ground truth, present only so that the oracle baseline can exist;
-    a learning gate must ignore it.
+    a learning gate must ignore it. ``transition`` is the observed (s, a, s'), for gates that
+    treat a repeated transition differently from a new one.
     """
 
     prob: np.ndarray
     visits: np.ndarray
     opponent_policy: str | None = None
+    transition: tuple[int, int, int] | None = None
 
 
 @dataclass(frozen=True)

@@ -121,7 +121,8 @@ class ModularAgent:
         s, a, s2 = np.array([state]), np.array([action]), np.array([next_state])
         probs = np.array([float(m.predictor.prob(s, a, s2)[0]) for m in self.modules])
         visits = np.array([float(m.predictor.visits(s, a)[0]) for m in self.modules])
-        decision = self.gate.step(GateInput(prob=probs, visits=visits, opponent_policy=opponent))
+        decision = self.gate.step(GateInput(prob=probs, visits=visits, opponent_policy=opponent,
+                                            transition=(int(state), int(action), int(next_state))))  # fmt: skip
         added = False
         if self.feed_left > 0:
             selected = self.n_modules - 1

@@ -71,6 +71,13 @@ class PassingConfig(ComponentConfig):
 
     # --- omni-directional camera
     mirror_d0: float = Field(1.2, gt=0, description="r = d / (d + d0): image radius (1 = rim) of ground distance d")
+    angle_bin_start: float = Field(
+        0.5,
+        ge=0,
+        lt=1,
+        description="where angle bin 0 starts, in bins before the ball's bearing: 0.5 centres it on the ball, "
+        "0 starts it at the ball (bin 0 = 0..45 degrees counter-clockwise, bin 7 = the 45 degrees clockwise)",
+    )
 
     # --- opponent
     opponent_policy: str = Field("block_left", description="policy when reset() names none")

@@ -291,7 +291,7 @@ class PassingEnv(Environment, gym.Env):
         row = int((1.0 - fwd * k) * _GRID_HALF)
         col = 0 if col < 0 else (10 if col > 10 else col)
         row = 0 if row < 0 else (10 if row > 10 else row)
-        ab = math.atan2(dy, dx) - _HALF_BIN  # bin 0 centred on the ball's bearing
+        ab = math.atan2(dy, dx) - cfg.angle_bin_start * _BIN  # where bin 0 starts, from the ball's bearing
         ox, oy = view.opponent[0], view.opponent[1]
         (lx, ly), (rx, ry) = cfg.teammate_left, cfg.teammate_right
         opp = int(((math.atan2(oy - py, ox - px) - ab) % _TWO_PI) // _BIN) & 7
