@@ -73,11 +73,14 @@ def plugins_command(as_json: Annotated[bool, typer.Option("--json", help="machin
         return
     table = Table(title=f"modlearn {__version__} plugins")
     for col in ("name", "distribution", "version", "status", "components"):
-        table.add_column(col)
+        table.add_column(col, overflow="fold")  # wrap long names instead of cutting them off
     for r in rows:
-        status = r["status"] if not r["error"] else f"{r['status']}: {r['error']}"
+        status = r["status"] if not r["error"] else f"{r['status']} (below)"
         table.add_row(r["name"], r["distribution"] or "-", r["version"] or "-", status, "\n".join(r["components"]))
     out.print(table)
+    for r in rows:  # whole, on their own lines: a reason cut off by the table's width is no reason
+        if r["error"]:
+            out.print(f"{r['name']} {r['status']}: {r['error']}", markup=False, soft_wrap=True)
 
 
 @config_app.command("validate")
