@@ -1,0 +1,766 @@
+"""The MAVLink drive: a :class:`modlearn.hardware.Drive` behind an autopilot, over pymavlink.
+
+One I/O thread (started by ``configure``, joined by ``cleanup``) receives and parses the link
+(:class:`~modlearn_hw_mavlink.protocol.FrameReader`), tracks the vehicle's HEARTBEAT and
+telemetry, matches COMMAND_ACKs to the commands waiting for them, sends our HEARTBEAT every
+``heartbeat_period_s``, and runs the safety checks: vehicle heartbeat loss, the host watchdog
+(no ``write()`` for ``watchdog_s``: zero setpoint, re-sent), the vehicle leaving our mode or
+disarming while ACTIVE, and the latched e-stop repeated until the vehicle shows it disarmed.
+Mode changes and arming (``activate``/``deactivate``) wait for their COMMAND_ACK in the calling
+thread; the kick and the safety actions of the I/O thread never block.
+
+pymavlink is imported when the drive is configured, not with this module.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+from modlearn.hardware import (
+    BodyVelocity,
+    Drive,
+    DriveStatus,
+    HardwareError,
+    Health,
+    LifecycleError,
+    LifecycleState,
+    Odometry,
+)
+
+from modlearn_hw_mavlink import protocol as p
+from modlearn_hw_mavlink.config import MavlinkDriveConfig
+from modlearn_hw_mavlink.modes import Mode, drive_mode, hold_mode, mode_name
+
+DEGRADED_HOLD_S = 2.0  #: health stays DEGRADED this long after a transient problem
+ESTOP_RESEND_S = 0.2  #: the e-stop is re-sent this often until the vehicle shows it disarmed
+TELEMETRY_STALE_S = 0.5  #: velocity telemetry older than this is not used for the measured velocity
+RX_BATCH = 256  #: datagrams handled per I/O-loop pass before the periodic checks run
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """The vehicle's state as last reported (NED frame, radians; None: not received yet)."""
+
+    heartbeat_age_s: float | None = None
+    mode: str | None = None
+    custom_mode: int | None = None
+    armed: bool = False
+    system_status: int | None = None
+    attitude: tuple[float, float, float] | None = None  #: roll, pitch, yaw
+    rates: tuple[float, float, float] | None = None  #: rollspeed, pitchspeed, yawspeed
+    position_ned: tuple[float, float, float] | None = None
+    velocity_ned: tuple[float, float, float] | None = None
+    battery_v: float | None = None
+    battery_a: float | None = None
+    battery_pct: int | None = None
+    status_texts: tuple[tuple[int, str], ...] = ()  #: (severity, text), the last 20
+
+
+@dataclass
+class _Pending:
+    command: int
+    params: tuple[float, ...]
+    name: str
+    deadline: float
+    attempts: int = 1
+    result: int | None = None
+    event: threading.Event = field(default_factory=threading.Event)
+    on_done: Callable[[int | None], None] | None = None
+
+
+def clamp_body(vx: float, vy: float, w: float, max_speed: float, max_omega: float) -> tuple[float, float, float]:
+    s = math.hypot(vx, vy)
+    if s > max_speed:
+        vx, vy = vx * max_speed / s, vy * max_speed / s
+    return vx, vy, max(-max_omega, min(max_omega, w))
+
+
+def slew(cur: tuple[float, float, float], tgt: tuple[float, float, float], dv: float, dw: float) -> tuple[float, float, float]:
+    ex, ey = tgt[0] - cur[0], tgt[1] - cur[1]
+    e = math.hypot(ex, ey)
+    if e > dv:
+        vx, vy = cur[0] + ex * dv / e, cur[1] + ey * dv / e
+    else:
+        vx, vy = tgt[0], tgt[1]
+    ew = tgt[2] - cur[2]
+    w = tgt[2] if abs(ew) <= dw else cur[2] + math.copysign(dw, ew)
+    return vx, vy, w
+
+
+class MavlinkDrive(Drive):
+    """Omni base and kicker behind a MAVLink autopilot (kind ``mavlink``).
+
+    Extra context keyword (tests): ``connection_factory`` -- a zero-argument callable returning
+    a pymavlink connection, used instead of :func:`~modlearn_hw_mavlink.protocol.open_connection`.
+    """
+
+    kind: ClassVar[str] = "mavlink"
+    Config: ClassVar[type[MavlinkDriveConfig]] = MavlinkDriveConfig
+
+    def __init__(self, config: MavlinkDriveConfig | None = None, *,
+                 connection_factory: Callable[[], Any] | None = None, **context: Any) -> None:  # fmt: skip
+        super().__init__(config, **context)
+        self.config: MavlinkDriveConfig
+        self.mode: Mode = drive_mode(self.config)
+        self.hold: Mode = hold_mode(self.config)
+        self._factory = connection_factory
+        self.conn: Any = None
+        self._reader: p.FrameReader | None = None
+        self._lock = threading.RLock()
+        self._tx_lock = threading.Lock()
+        self._changed = threading.Condition(self._lock)
+        self._io_stop = threading.Event()
+        self._io_thread: threading.Thread | None = None
+        self.counters: Counter[str] = Counter()
+        self._errors: dict[str, None] = {}
+        self._pending: dict[int, deque[_Pending]] = {}
+        self._boot = time.perf_counter()
+        self._estop = False
+        self._estop_confirmed = False
+        self._dead = False
+        self._degraded_until = 0.0
+        self._texts: deque[tuple[int, str]] = deque(maxlen=20)
+        self._reset_vehicle()
+        self._reset_motion()
+
+    def _reset_vehicle(self) -> None:
+        self._hb_last: float | None = None
+        self._hb_count = 0
+        self._custom_mode: int | None = None
+        self._armed = False
+        self._system_status: int | None = None
+        self._att: tuple[float, ...] | None = None
+        self._att_t = -math.inf
+        self._lpos: tuple[float, ...] | None = None
+        self._lpos_t = -math.inf
+        self._battery: tuple[float | None, float | None, int | None] = (None, None, None)
+
+    def _reset_motion(self) -> None:
+        self._target = BodyVelocity()
+        self._vel = (0.0, 0.0, 0.0)
+        self._measured = BodyVelocity()
+        self._pose = (0.0, 0.0, 0.0)
+        self._origin: tuple[float, float, float] | None = None
+        self._last_write = time.perf_counter()
+        self._stalled = False
+        self._last_zero = 0.0
+        self._kick_pending = False
+        self._last_kick = -math.inf
+        self._kick_off_at: float | None = None
+        self._kicks = 0
+        self._supervise = False
+        self._last_estop_tx = 0.0
+
+    # --- bookkeeping -------------------------------------------------------------------------
+
+    def _count(self, key: str, n: int = 1) -> None:
+        with self._lock:
+            self.counters[key] += n
+
+    def _error(self, text: str, *, degrade: bool = True) -> None:
+        with self._lock:
+            self._errors[text] = None
+            if degrade:
+                self._degraded_until = time.perf_counter() + DEGRADED_HOLD_S
+
+    @property
+    def health(self) -> Health:
+        if self._dead:
+            return Health.DEAD
+        if time.perf_counter() < self._degraded_until:
+            return Health.DEGRADED
+        v = self._battery[0]
+        if self.config.battery_min_v > 0 and v is not None and v < self.config.battery_min_v:
+            return Health.DEGRADED
+        if self._system_status in (p.MAV_STATE_CRITICAL, p.MAV_STATE_EMERGENCY):
+            return Health.DEGRADED
+        return Health.OK
+
+    # --- sending -----------------------------------------------------------------------------
+
+    def _time_boot_ms(self) -> int:
+        return int((time.perf_counter() - self._boot) * 1000) & 0xFFFFFFFF
+
+    def _tx(self, fn: str, *args: Any, **kw: Any) -> bool:
+        """Call ``conn.mav.<fn>_send``; a failed send is counted, never raised."""
+        conn = self.conn
+        if conn is None:
+            return False
+        try:
+            with self._tx_lock:
+                getattr(conn.mav, fn + "_send")(*args, **kw)
+            return True
+        except Exception:
+            self._count("tx_errors")
+            return False
+
+    def _send_heartbeat(self) -> None:
+        self._tx("heartbeat", p.MAV_TYPE_ONBOARD_CONTROLLER, p.MAV_AUTOPILOT_INVALID, 0, 0, p.MAV_STATE_ACTIVE)
+        self._count("heartbeats_sent")
+
+    def _send_motion(self, vx: float, vy: float, w: float) -> None:
+        cfg = self.config
+        ts, tc = cfg.target_system, cfg.target_component
+        if cfg.motion == "rc_override":
+            self._tx("rc_channels_override", ts, tc, *p.rc_override_channels(vx, vy, w, cfg.rc))
+        elif cfg.motion == "manual_control":
+            a = p.manual_control_axes(vx, vy, w, cfg.manual_control)
+            self._tx("manual_control", ts, a["x"], a["y"], a["z"], a["r"], 0)
+        else:
+            f = p.position_target_fields(vx, vy, w)
+            self._tx("set_position_target_local_ned", self._time_boot_ms(), ts, tc, f["coordinate_frame"],
+                     f["type_mask"], f["x"], f["y"], f["z"], f["vx"], f["vy"], f["vz"], f["afx"], f["afy"],
+                     f["afz"], f["yaw"], f["yaw_rate"])  # fmt: skip
+        self._count("setpoints_sent")
+
+    def _zero_now(self) -> None:
+        self._vel = (0.0, 0.0, 0.0)
+        self._send_motion(0.0, 0.0, 0.0)
+        self._last_zero = time.perf_counter()
+
+    # --- commands ----------------------------------------------------------------------------
+
+    def _send_command(self, pend: _Pending) -> None:
+        prm = (tuple(pend.params) + (0.0,) * 7)[:7]
+        self._tx("command_long", self.config.target_system, self.config.target_component, pend.command,
+                 pend.attempts - 1, *prm)  # fmt: skip
+        self._count("commands_sent")
+
+    def _submit(self, command: int, params: tuple[float, ...], name: str,
+                on_done: Callable[[int | None], None] | None = None) -> _Pending:  # fmt: skip
+        pend = _Pending(command, params, name, time.perf_counter() + self.config.command_timeout_s, on_done=on_done)
+        with self._lock:
+            self._pending.setdefault(command, deque()).append(pend)
+        self._send_command(pend)
+        return pend
+
+    def command_blocking(self, command: int, *params: float, name: str) -> int:
+        """Send a COMMAND_LONG and wait for its COMMAND_ACK (re-sent with the confirmation count
+        up to ``command_retries`` times); returns the MAV_RESULT. ``HardwareError`` on no ACK."""
+        if threading.current_thread() is self._io_thread:
+            raise RuntimeError("command_blocking() from the I/O thread")
+        pend = self._submit(command, tuple(params), name)
+        while True:
+            if pend.event.wait(max(0.0, pend.deadline - time.perf_counter()) + 0.001):
+                return int(pend.result)  # type: ignore[arg-type]
+            with self._lock:
+                if pend.event.is_set():
+                    continue
+                if time.perf_counter() < pend.deadline:  # IN_PROGRESS moved the deadline
+                    continue
+                if pend.attempts > self.config.command_retries:
+                    self._drop_pending(pend)
+                    self._count("command_timeouts")
+                    raise HardwareError(f"{name}: no COMMAND_ACK after {pend.attempts} attempt(s) "
+                                        f"of {self.config.command_timeout_s} s")  # fmt: skip
+                pend.attempts += 1
+                pend.deadline = time.perf_counter() + self.config.command_timeout_s
+                self._count("command_retries")
+            self._send_command(pend)
+
+    def command_async(self, command: int, *params: float, name: str,
+                      on_done: Callable[[int | None], None] | None = None) -> None:  # fmt: skip
+        """Send a COMMAND_LONG; the I/O thread re-sends it until ACKed or out of retries, then
+        calls ``on_done(result)`` (``None``: never acknowledged)."""
+        self._submit(command, tuple(params), name, on_done)
+
+    def _drop_pending(self, pend: _Pending) -> None:
+        q = self._pending.get(pend.command)
+        if q is not None and pend in q:
+            q.remove(pend)
+
+    def _expect(self, command: int, *params: float, name: str) -> None:
+        res = self.command_blocking(command, *params, name=name)
+        if res != p.RESULT_ACCEPTED:
+            self._count("commands_rejected")
+            raise HardwareError(f"{name} rejected by the vehicle: MAV_RESULT_{p.RESULT_NAMES.get(res, res)}")
+
+    def _wait_vehicle(self, pred: Callable[[], bool], what: str, timeout: float) -> None:
+        end = time.perf_counter() + timeout
+        with self._changed:
+            while not pred():
+                left = end - time.perf_counter()
+                if left <= 0:
+                    raise HardwareError(f"{what} not seen in the vehicle's HEARTBEAT within {timeout} s")
+                self._changed.wait(min(left, 0.05))
+
+    def set_mode(self, mode: Mode) -> None:
+        """MAV_CMD_DO_SET_MODE, ACK checked, then the HEARTBEAT must show the mode."""
+        self._expect(p.CMD_DO_SET_MODE, p.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode.param2, mode.param3,
+                     name=f"set mode {mode.name}")  # fmt: skip
+        self._wait_vehicle(lambda: self._custom_mode == mode.custom_mode, f"mode {mode.name}",
+                           self.config.confirm_timeout_s)
+
+    def set_armed(self, armed: bool, *, force: bool = False) -> None:
+        """MAV_CMD_COMPONENT_ARM_DISARM, ACK checked, then the HEARTBEAT must show it."""
+        self._expect(p.CMD_COMPONENT_ARM_DISARM, 1.0 if armed else 0.0, p.FORCE_ARM_DISARM if force else 0.0,
+                     name="arm" if armed else "disarm")  # fmt: skip
+        self._wait_vehicle(lambda: self._armed == armed, "armed" if armed else "disarmed",
+                           self.config.confirm_timeout_s)
+
+    # --- receiving (I/O thread) ----------------------------------------------------------------
+
+    def _on_bytes(self, data: bytes) -> None:
+        assert self._reader is not None
+        for m in self._reader.feed(data):
+            if isinstance(m, p.Bad):
+                self._count(f"ignored_{m.reason}")
+                continue
+            try:
+                self._on_message(m)
+            except Exception:
+                self._count("handler_errors")
+
+    def _on_message(self, m: Any) -> None:
+        cfg = self.config
+        if m.get_srcSystem() != cfg.target_system:
+            self._count("ignored_other_system")
+            return
+        t = m.get_type()
+        if cfg.target_component and m.get_srcComponent() != cfg.target_component:
+            self._count("ignored_other_component")
+            return
+        now = time.perf_counter()
+        self._count(f"rx_{t.lower()}")
+        with self._changed:
+            if t == "HEARTBEAT":
+                self._on_heartbeat(m, now)
+                self._changed.notify_all()
+            elif t == "COMMAND_ACK":
+                self._on_ack(m, now)
+            elif t == "ATTITUDE":
+                self._att = (m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed)
+                self._att_t = now
+            elif t == "LOCAL_POSITION_NED":
+                self._lpos = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
+                self._lpos_t = now
+            elif t == "SYS_STATUS":
+                v = None if m.voltage_battery == 0xFFFF else m.voltage_battery / 1000.0
+                a = None if m.current_battery < 0 else m.current_battery / 100.0
+                pct = None if m.battery_remaining < 0 else int(m.battery_remaining)
+                self._battery = (v, a, pct)
+            elif t == "STATUSTEXT":
+                text = m.text if isinstance(m.text, str) else bytes(m.text).decode("utf-8", "replace")
+                text = text.rstrip("\x00")
+                self._texts.append((int(m.severity), text))
+                if m.severity <= cfg.statustext_severity:
+                    self._error(f"vehicle: {text}")
+
+    def _on_heartbeat(self, m: Any, now: float) -> None:
+        if m.autopilot == p.MAV_AUTOPILOT_INVALID:  # another companion or GCS on the vehicle's id
+            self._count("ignored_non_autopilot_heartbeat")
+            return
+        self._hb_last = now
+        self._hb_count += 1
+        self._custom_mode = int(m.custom_mode)
+        self._armed = bool(m.base_mode & p.MAV_MODE_FLAG_SAFETY_ARMED)
+        self._system_status = int(m.system_status)
+        if self._estop and not self._armed and not self._estop_confirmed:
+            self._estop_confirmed = True
+        if self._supervise and not self._dead and not self._estop:
+            if self._custom_mode != self.mode.custom_mode:
+                self._die(f"vehicle left mode {self.mode.name} for "
+                          f"{mode_name(self.config.firmware, self._custom_mode)}", action="zero")  # fmt: skip
+            elif self.config.arm and not self._armed:
+                self._die("vehicle disarmed while active", action="zero")
+
+    def _on_ack(self, m: Any, now: float) -> None:
+        q = self._pending.get(int(m.command))
+        if not q:
+            self._count("ignored_unexpected_ack")
+            return
+        pend = q[0]
+        if m.result == p.RESULT_IN_PROGRESS:
+            pend.deadline = now + self.config.command_timeout_s
+            return
+        q.popleft()
+        pend.result = int(m.result)
+        pend.event.set()
+        if pend.on_done is not None:
+            try:
+                pend.on_done(pend.result)
+            except Exception:
+                self._count("handler_errors")
+
+    # --- the I/O thread ----------------------------------------------------------------------
+
+    def _io_loop(self) -> None:
+        conn = self.conn
+        fd = conn.fd
+        next_hb = time.perf_counter()
+        period = min(0.01, self.config.watchdog_s / 4)
+        while not self._io_stop.is_set():
+            try:
+                ready, _, _ = select.select([fd], [], [], period)
+            except (OSError, ValueError):
+                if self._io_stop.is_set():
+                    break
+                self._count("rx_errors")
+                time.sleep(period)
+                ready = []
+            if ready:
+                for _ in range(RX_BATCH):
+                    try:
+                        data = conn.recv(1024)
+                    except Exception:
+                        self._count("rx_errors")
+                        break
+                    if not data:
+                        break
+                    self._on_bytes(bytes(data) if not isinstance(data, bytes) else data)
+            now = time.perf_counter()
+            if now >= next_hb:
+                self._send_heartbeat()
+                next_hb += self.config.heartbeat_period_s
+                if next_hb < now:
+                    next_hb = now + self.config.heartbeat_period_s
+            try:
+                self._periodic(now)
+            except Exception:
+                self._count("handler_errors")
+
+    def _periodic(self, now: float) -> None:
+        cfg = self.config
+        # command retries and timeouts
+        expired: list[_Pending] = []
+        resend: list[_Pending] = []
+        with self._lock:
+            for q in self._pending.values():
+                for pend in list(q):
+                    if pend.on_done is None or now < pend.deadline:
+                        continue
+                    if pend.attempts > cfg.command_retries:
+                        q.remove(pend)
+                        expired.append(pend)
+                    else:
+                        pend.attempts += 1
+                        pend.deadline = now + cfg.command_timeout_s
+                        resend.append(pend)
+        for pend in resend:
+            self._count("command_retries")
+            self._send_command(pend)
+        for pend in expired:
+            self._count("command_timeouts")
+            if pend.on_done is not None:
+                pend.on_done(None)
+        # the kicker's off edge
+        if self._kick_off_at is not None and now >= self._kick_off_at:
+            self._kick_off_at = None
+            self._kicker(False)
+        # the e-stop until the vehicle shows it disarmed
+        if self._estop and not self._estop_confirmed and now - self._last_estop_tx >= ESTOP_RESEND_S:
+            self._send_estop()
+        if self.lifecycle is not LifecycleState.ACTIVE or not self._supervise:
+            return
+        # vehicle heartbeat loss
+        if not self._dead and (self._hb_last is None or now - self._hb_last > cfg.heartbeat_timeout_s):
+            self._die(f"lost the vehicle's heartbeat (none for {cfg.heartbeat_timeout_s} s)", action=cfg.on_heartbeat_loss)
+        # host watchdog
+        if now - self._last_write > cfg.watchdog_s:
+            if not self._stalled:
+                self._stalled = True
+                self._count("watchdog_trips")
+                self._error("control loop stalled: zero setpoint sent")
+                if cfg.on_stall != "zero":
+                    self._die("control loop stalled", action=cfg.on_stall)
+            if now - self._last_zero >= cfg.watchdog_s / 2:
+                self._zero_now()
+        elif self._dead and now - self._last_zero >= cfg.watchdog_s / 2 and now - self._last_write > 0.05:
+            self._zero_now()
+
+    def _die(self, reason: str, *, action: str) -> None:
+        """Zero setpoint, then ``action`` (hold / disarm, without waiting); latch DEAD."""
+        first = not self._dead
+        self._dead = True
+        self._target = BodyVelocity()
+        self._kick_pending = False
+        self._error(reason)
+        if not first:
+            return
+        self._count("dead")
+        self._zero_now()
+        if action in ("hold", "hold_disarm"):
+            m = self.hold
+            self.command_async(p.CMD_DO_SET_MODE, p.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, m.param2, m.param3,
+                               name=f"set mode {m.name}", on_done=self._report("safety stop: set mode " + m.name))  # fmt: skip
+        if action in ("disarm", "hold_disarm"):
+            self.command_async(p.CMD_COMPONENT_ARM_DISARM, 0.0, 0.0, name="disarm",
+                               on_done=self._report("safety stop: disarm"))  # fmt: skip
+
+    def _report(self, what: str) -> Callable[[int | None], None]:
+        def done(result: int | None) -> None:
+            if result is None:
+                self._error(f"{what}: no COMMAND_ACK")
+            elif result != p.RESULT_ACCEPTED:
+                self._error(f"{what}: MAV_RESULT_{p.RESULT_NAMES.get(result, result)}")
+
+        return done
+
+    # --- lifecycle ---------------------------------------------------------------------------
+
+    def on_configure(self) -> None:
+        cfg = self.config
+        try:
+            self.conn = self._factory() if self._factory else p.open_connection(
+                cfg.connection, baud=cfg.baud, source_system=cfg.source_system, source_component=cfg.source_component)
+        except Exception as exc:
+            raise HardwareError(f"cannot open MAVLink connection {cfg.connection!r}: {exc}") from exc
+        self._reader = p.FrameReader(datagrams=p.is_datagram(self.conn))
+        self._boot = time.perf_counter()
+        self._reset_vehicle()
+        self._io_stop.clear()
+        self._io_thread = threading.Thread(target=self._io_loop, name="modlearn-mavlink-io", daemon=True)
+        self._io_thread.start()
+
+    def on_activate(self) -> None:
+        cfg = self.config
+        if self._estop:
+            raise LifecycleError("e-stop is latched: clear_estop() before activate()")
+        with self._lock:
+            self._dead = False
+            self._degraded_until = 0.0
+            self._errors.clear()
+            self._reset_motion()
+        start = time.perf_counter()
+        self._wait_vehicle(lambda: self._hb_last is not None and self._hb_last >= start - cfg.heartbeat_timeout_s,
+                           f"a HEARTBEAT from system {cfg.target_system}", cfg.startup_timeout_s)  # fmt: skip
+        if cfg.telemetry_rate_hz > 0:
+            us = 1e6 / cfg.telemetry_rate_hz
+            for msg_id in (p.MSG_ATTITUDE, p.MSG_LOCAL_POSITION_NED):
+                self.command_async(p.CMD_SET_MESSAGE_INTERVAL, msg_id, us, name="set message interval",
+                                   on_done=self._count_interval)  # fmt: skip
+            self.command_async(p.CMD_SET_MESSAGE_INTERVAL, p.MSG_SYS_STATUS, 1e6, name="set message interval",
+                               on_done=self._count_interval)  # fmt: skip
+        try:
+            for _ in range(3):  # PX4 needs a setpoint stream before OFFBOARD; harmless elsewhere
+                self._zero_now()
+            self.set_mode(self.mode)
+            if cfg.arm:
+                self.set_armed(True)
+        except HardwareError:
+            self._zero_now()
+            if cfg.motion == "rc_override":
+                self._tx("rc_channels_override", cfg.target_system, cfg.target_component, *p.rc_release_channels(cfg.rc))
+            raise
+        self._last_write = time.perf_counter()
+        self._supervise = True
+
+    def _count_interval(self, result: int | None) -> None:
+        self._count("message_interval_accepted" if result == p.RESULT_ACCEPTED else "message_interval_refused")
+
+    def on_deactivate(self) -> None:
+        cfg = self.config
+        self._supervise = False
+        self._target = BodyVelocity()
+        self._kick_pending = False
+        self._zero_now()
+        steps: list[tuple[str, Callable[[], None]]] = []
+        if cfg.hold_on_deactivate:
+            steps.append(("hold", lambda: self.set_mode(self.hold)))
+        if cfg.arm and cfg.disarm_on_deactivate:
+            steps.append(("disarm", lambda: self.set_armed(False)))
+        alive = self._hb_last is not None and time.perf_counter() - self._hb_last <= cfg.heartbeat_timeout_s
+        for what, step in steps:
+            if not alive:  # nobody to answer: send once, do not wait
+                if what == "hold":
+                    m = self.hold
+                    self.command_async(p.CMD_DO_SET_MODE, p.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, m.param2, m.param3,
+                                       name=f"set mode {m.name}")  # fmt: skip
+                else:
+                    self.command_async(p.CMD_COMPONENT_ARM_DISARM, 0.0, 0.0, name="disarm")
+                continue
+            try:
+                step()
+            except HardwareError as exc:
+                self._error(f"deactivate: {exc}")
+        if cfg.motion == "rc_override":
+            self._tx("rc_channels_override", cfg.target_system, cfg.target_component, *p.rc_release_channels(cfg.rc))
+
+    def on_cleanup(self) -> None:
+        self._io_stop.set()
+        if self._io_thread is not None:
+            self._io_thread.join(timeout=2.0)
+            self._io_thread = None
+        with self._lock:
+            for q in self._pending.values():
+                for pend in q:
+                    pend.event.set()
+            self._pending.clear()
+        if self.conn is not None:
+            try:
+                self.conn.close()
+            except Exception:
+                pass
+            self.conn = None
+
+    # --- the cycle ---------------------------------------------------------------------------
+
+    def read(self, now: float | None = None) -> None:
+        if self.lifecycle is LifecycleState.UNCONFIGURED:
+            raise LifecycleError("MavlinkDrive.read() before configure()")
+        now = time.perf_counter() if now is None else now
+        if self._io_thread is not None and not self._io_thread.is_alive() and not self._dead:
+            self._die("the MAVLink I/O thread ended", action="zero")
+        with self._lock:
+            att, lpos = self._att, self._lpos
+            fresh = lpos is not None and att is not None and time.perf_counter() - self._lpos_t <= TELEMETRY_STALE_S
+        if fresh:
+            yaw = att[2]
+            vx, vy, w = p.ned_to_body(lpos[3], lpos[4], yaw, att[5])
+            self._measured = BodyVelocity(vx, vy, w)
+            # odometry frame: x north, y west, theta counter-clockwise; origin = pose at activation
+            X, Y, TH = lpos[0], -lpos[1], -yaw
+            if self._origin is None:
+                self._origin = (X, Y, TH)
+            x0, y0, t0 = self._origin
+            c, s = math.cos(-t0), math.sin(-t0)
+            dx, dy = X - x0, Y - y0
+            self._pose = (c * dx - s * dy, s * dx + c * dy, math.atan2(math.sin(TH - t0), math.cos(TH - t0)))
+        else:
+            self._measured = BodyVelocity()
+
+    def command(self, velocity: BodyVelocity, *, kick: bool = False) -> None:
+        if not isinstance(velocity, BodyVelocity) or not velocity.is_finite():
+            self._count("rejected_commands")
+            raise ValueError(f"non-finite velocity command {velocity!r}")
+        if self._estop or self._dead:
+            self._target = BodyVelocity()
+            return
+        self._target = velocity
+        if kick:
+            self._kick_pending = True
+
+    def write(self, now: float | None = None) -> None:
+        self._require_active("write")
+        now = time.perf_counter() if now is None else now
+        lim = self.config.limits
+        dt = min(max(now - self._last_write, 0.0), self.config.watchdog_s)
+        stopped = self._estop or self._dead
+        if stopped:
+            vel = (0.0, 0.0, 0.0)
+        else:
+            t = clamp_body(*self._target.as_tuple(), lim.max_speed, lim.max_omega)
+            vel = slew(self._vel, t, lim.max_accel * dt, lim.max_angular_accel * dt)
+        self._vel = vel
+        self._send_motion(*vel)
+        if self._kick_pending and not stopped and now - self._last_kick >= self.config.kicker.min_interval_s:
+            self._last_kick = now
+            self._kicker(True)
+            self._kick_off_at = time.perf_counter() + self.config.kicker.pulse_s
+        self._kick_pending = False
+        self._stalled = False
+        self._last_write = time.perf_counter()
+
+    def _kicker(self, on: bool) -> None:
+        k = self.config.kicker
+        if on:
+            self._count("kick_requests")
+        done = self._on_kick_ack if on else self._report("kicker off")
+        if k.method == "servo":
+            self.command_async(p.CMD_DO_SET_SERVO, k.output, k.pwm_on if on else k.pwm_off,
+                               name="kick" if on else "kick off", on_done=done)  # fmt: skip
+        else:
+            self.command_async(p.CMD_DO_SET_RELAY, k.relay, 1 if on else 0, name="kick" if on else "kick off",
+                               on_done=done)  # fmt: skip
+
+    def _on_kick_ack(self, result: int | None) -> None:
+        if result == p.RESULT_ACCEPTED:
+            with self._lock:
+                self._kicks += 1
+        else:
+            self._count("kick_failures")
+            self._error("kick not acknowledged" if result is None else
+                        f"kick rejected: MAV_RESULT_{p.RESULT_NAMES.get(result, result)}")  # fmt: skip
+
+    # --- commands from any thread ------------------------------------------------------------
+
+    def stop(self) -> None:
+        self._target = BodyVelocity()
+        self._kick_pending = False
+        self._zero_now()
+
+    def _send_estop(self) -> None:
+        self._last_estop_tx = time.perf_counter()
+        self._zero_now()
+        prm = (0.0, float(p.FORCE_ARM_DISARM)) + (0.0,) * 5
+        self._tx("command_long", self.config.target_system, self.config.target_component,
+                 p.CMD_COMPONENT_ARM_DISARM, 0, *prm)  # fmt: skip
+
+    def estop(self, reason: str = "estop") -> None:
+        self._estop = True
+        self._estop_confirmed = False
+        self._target = BodyVelocity()
+        self._kick_pending = False
+        self._error(f"e-stop: {reason}", degrade=False)
+        self._count("estops")
+        if self.conn is None:
+            return
+        for _ in range(self.config.estop_repeats):
+            self._send_estop()
+
+    def clear_estop(self) -> None:
+        if self.lifecycle is LifecycleState.ACTIVE:
+            raise LifecycleError("clear_estop() only while inactive (deactivate first)")
+        self._estop = False
+        self._estop_confirmed = False
+
+    def telemetry(self) -> Telemetry:
+        """The vehicle's last reported state (attitude, local position and velocity, battery,
+        mode, status texts)."""
+        with self._lock:
+            att, lpos, (v, a, pct) = self._att, self._lpos, self._battery
+            age = None if self._hb_last is None else time.perf_counter() - self._hb_last
+            cm = self._custom_mode
+            return Telemetry(
+                heartbeat_age_s=age,
+                mode=None if cm is None else mode_name(self.config.firmware, cm),
+                custom_mode=cm,
+                armed=self._armed,
+                system_status=self._system_status,
+                attitude=None if att is None else tuple(att[:3]),  # type: ignore[arg-type]
+                rates=None if att is None else tuple(att[3:]),  # type: ignore[arg-type]
+                position_ned=None if lpos is None else tuple(lpos[:3]),  # type: ignore[arg-type]
+                velocity_ned=None if lpos is None else tuple(lpos[3:]),  # type: ignore[arg-type]
+                battery_v=v,
+                battery_a=a,
+                battery_pct=pct,
+                status_texts=tuple(self._texts),
+            )
+
+    def status(self) -> DriveStatus:
+        with self._lock:
+            errors = tuple(self._errors)
+            counters = dict(self.counters)
+            v, _, pct = self._battery
+            counters["estop_confirmed"] = int(self._estop_confirmed)
+            counters["vehicle_heartbeats"] = self._hb_count
+            counters["vehicle_armed"] = int(self._armed)
+            if v is not None:
+                counters["battery_mv"] = int(round(v * 1000))
+            if pct is not None:
+                counters["battery_pct"] = pct
+            kicks = self._kicks
+        x, y, th = self._pose
+        return DriveStatus(
+            health=self.health,
+            estop=self._estop,
+            errors=errors,
+            wheel_speeds=(),
+            wheel_commands=(),
+            odometry=Odometry(x, y, th, self._measured),
+            kicks=kicks,
+            counters=counters,
+        )
+
+    def make_emulator(self) -> Any:
+        from modlearn_hw_mavlink.vehicle import FakeVehicle
+
+        return FakeVehicle(self.config, self.config.emulator)
+

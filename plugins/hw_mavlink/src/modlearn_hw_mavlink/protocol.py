@@ -1,0 +1,260 @@
+"""MAVLink on the wire: constants, the frame reader, and the motion-message encoders.
+
+Message, command and enum numbers are from the MAVLink common message set
+(https://mavlink.io/en/messages/common.html). Frames are MAVLink 2 (pymavlink's v20 ``common``
+dialect).
+
+Frame conventions: modlearn's body velocity is x ahead, y left, omega counter-clockwise (FLU);
+MAVLink's body frame is x ahead, y right, z down (FRD), so y and the yaw rate change sign.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from modlearn_hw_mavlink.config import ManualControlConfig, RcOverrideConfig
+
+# message ids
+MSG_HEARTBEAT = 0
+MSG_SYS_STATUS = 1
+MSG_ATTITUDE = 30
+MSG_LOCAL_POSITION_NED = 32
+MSG_MANUAL_CONTROL = 69
+MSG_RC_CHANNELS_OVERRIDE = 70
+MSG_COMMAND_LONG = 76
+MSG_COMMAND_ACK = 77
+MSG_SET_POSITION_TARGET_LOCAL_NED = 84
+MSG_STATUSTEXT = 253
+
+# MAV_CMD
+CMD_DO_SET_MODE = 176
+CMD_DO_SET_RELAY = 181
+CMD_DO_SET_SERVO = 183
+CMD_COMPONENT_ARM_DISARM = 400
+CMD_SET_MESSAGE_INTERVAL = 511
+FORCE_ARM_DISARM = 21196  #: MAV_CMD_COMPONENT_ARM_DISARM param2: force (used by the e-stop)
+
+# MAV_RESULT
+RESULT_ACCEPTED = 0
+RESULT_TEMPORARILY_REJECTED = 1
+RESULT_DENIED = 2
+RESULT_UNSUPPORTED = 3
+RESULT_FAILED = 4
+RESULT_IN_PROGRESS = 5
+RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+                5: "IN_PROGRESS", 6: "CANCELLED"}  # fmt: skip
+
+# HEARTBEAT fields
+MAV_TYPE_GROUND_ROVER = 10
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_INVALID = 8
+MAV_AUTOPILOT_PX4 = 12
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_STATE_STANDBY = 3
+MAV_STATE_ACTIVE = 4
+MAV_STATE_CRITICAL = 5
+MAV_STATE_EMERGENCY = 6
+
+# SET_POSITION_TARGET_LOCAL_NED
+MAV_FRAME_BODY_NED = 8  #: velocities in the body frame (x ahead, y right), yaw rate about down
+TM_X, TM_Y, TM_Z = 1, 2, 4  #: POSITION_TARGET_TYPEMASK ..._IGNORE bits
+TM_VX, TM_VY, TM_VZ = 8, 16, 32
+TM_AX, TM_AY, TM_AZ = 64, 128, 256
+TM_FORCE = 512
+TM_YAW = 1024
+TM_YAW_RATE = 2048
+#: velocity and yaw rate used; position, acceleration and yaw ignored (0x05C7)
+TYPE_MASK_VELOCITY_YAW_RATE = TM_X | TM_Y | TM_Z | TM_AX | TM_AY | TM_AZ | TM_YAW
+
+RC_IGNORE = 0xFFFF  #: RC_CHANNELS_OVERRIDE: leave this channel alone
+RC_RELEASE = 0  #: RC_CHANNELS_OVERRIDE chan1..8: hand the channel back to the RC receiver
+N_RC = 18
+
+
+def mavlink2() -> Any:
+    """pymavlink's MAVLink 2 common dialect module."""
+    from pymavlink.dialects.v20 import common
+
+    return common
+
+
+# --- motion encoders (pure functions, golden-tested) ---------------------------------------------
+
+
+def position_target_fields(vx: float, vy: float, omega: float) -> dict[str, Any]:
+    """SET_POSITION_TARGET_LOCAL_NED fields for a body velocity (FLU in, FRD out)."""
+    return {"coordinate_frame": MAV_FRAME_BODY_NED, "type_mask": TYPE_MASK_VELOCITY_YAW_RATE,
+            "x": 0.0, "y": 0.0, "z": 0.0, "vx": float(vx), "vy": -float(vy), "vz": 0.0,
+            "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": 0.0, "yaw_rate": -float(omega)}  # fmt: skip
+
+
+def _pwm(fraction: float, rc: RcOverrideConfig, reverse: bool) -> int:
+    f = max(-1.0, min(1.0, -fraction if reverse else fraction))
+    span = (rc.pwm_max - rc.pwm_trim) if f >= 0 else (rc.pwm_trim - rc.pwm_min)
+    return int(round(rc.pwm_trim + f * span))
+
+
+def _fraction(pwm: int, rc: RcOverrideConfig, reverse: bool) -> float:
+    if pwm >= rc.pwm_trim:
+        f = (pwm - rc.pwm_trim) / (rc.pwm_max - rc.pwm_trim)
+    else:
+        f = (pwm - rc.pwm_trim) / (rc.pwm_trim - rc.pwm_min)
+    f = max(-1.0, min(1.0, f))
+    return -f if reverse else f
+
+
+def rc_override_channels(vx: float, vy: float, omega: float, rc: RcOverrideConfig) -> list[int]:
+    """The 18 RC_CHANNELS_OVERRIDE values: throttle (vx), lateral (right = -vy), steering
+    (right = -omega); every other channel ignored."""
+    ch = [RC_IGNORE] * 8 + [0] * 10  # chan9..18: 0 also means ignore
+    ch[rc.throttle_channel - 1] = _pwm(vx / rc.full_speed, rc, rc.reverse_throttle)
+    ch[rc.lateral_channel - 1] = _pwm(-vy / rc.full_speed, rc, rc.reverse_lateral)
+    ch[rc.steering_channel - 1] = _pwm(-omega / rc.full_omega, rc, rc.reverse_steering)
+    return ch
+
+
+def rc_release_channels(rc: RcOverrideConfig) -> list[int]:
+    ch = [RC_IGNORE] * 8 + [0] * 10
+    for c in (rc.throttle_channel, rc.lateral_channel, rc.steering_channel):
+        ch[c - 1] = RC_RELEASE if c <= 8 else RC_IGNORE
+    return ch
+
+
+def rc_body_velocity(channels: list[int], rc: RcOverrideConfig) -> tuple[float | None, float | None, float | None]:
+    """The body velocity an RC override asks for (None: channel ignored or released)."""
+
+    def get(c: int, reverse: bool) -> float | None:
+        v = channels[c - 1]
+        return None if v in (0, RC_IGNORE) else _fraction(v, rc, reverse)
+
+    t, lat, st = get(rc.throttle_channel, rc.reverse_throttle), get(rc.lateral_channel, rc.reverse_lateral), \
+        get(rc.steering_channel, rc.reverse_steering)  # fmt: skip
+    return (None if t is None else t * rc.full_speed, None if lat is None else -lat * rc.full_speed,
+            None if st is None else -st * rc.full_omega)  # fmt: skip
+
+
+def _axis(fraction: float) -> int:
+    return int(round(max(-1.0, min(1.0, fraction)) * 1000))
+
+
+def manual_control_axes(vx: float, vy: float, omega: float, mc: ManualControlConfig) -> dict[str, int]:
+    """MANUAL_CONTROL x, y, z, r for a body velocity (y right, r clockwise)."""
+    fwd, lat, yaw = _axis(vx / mc.full_speed), _axis(-vy / mc.full_speed), _axis(-omega / mc.full_omega)
+    if mc.forward_axis == "x":
+        return {"x": fwd, "y": lat, "z": 0, "r": yaw}
+    return {"x": 0, "y": lat, "z": fwd, "r": yaw}
+
+
+def manual_control_velocity(msg: Any, mc: ManualControlConfig) -> tuple[float, float, float]:
+    fwd = msg.x if mc.forward_axis == "x" else msg.z
+    return fwd / 1000 * mc.full_speed, -msg.y / 1000 * mc.full_speed, -msg.r / 1000 * mc.full_omega
+
+
+# --- frame conversions -----------------------------------------------------------------------------
+
+
+def ned_to_body(vn: float, ve: float, yaw: float, yawspeed: float) -> tuple[float, float, float]:
+    """NED ground velocity and yaw (ATTITUDE) -> modlearn body velocity (FLU)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    fwd, right = c * vn + s * ve, -s * vn + c * ve
+    return fwd, -right, -yawspeed
+
+
+def body_to_ned(vx: float, vy: float, yaw: float) -> tuple[float, float]:
+    c, s = math.cos(yaw), math.sin(yaw)
+    right = -vy
+    return c * vx - s * right, s * vx + c * right
+
+
+# --- the frame reader ------------------------------------------------------------------------------
+
+
+@dataclass
+class Bad:
+    """A rejected piece of input: ``reason`` is a counter key."""
+
+    reason: str
+    size: int
+
+
+class FrameReader:
+    """Parses MAVLink 2/1 frames out of received bytes without ever losing a later good frame.
+
+    pymavlink's parser, on a frame whose CRC fails, skips the whole length its (corrupt) header
+    announced, which can swallow the good frames after it. Here a bad frame makes the reader
+    rescan from the byte after its start marker; with ``datagrams=True`` (UDP) every datagram is
+    parsed on its own, and a frame cut off by the datagram's end is counted as truncated and the
+    rest of the datagram rescanned, so a short or garbage datagram never joins the next one. A
+    stream (serial, TCP) keeps an incomplete frame until more bytes come.
+    """
+
+    def __init__(self, *, datagrams: bool) -> None:
+        mod = mavlink2()
+        self.mav = mod.MAVLink(None)
+        self.mav.robust_parsing = True
+        self.datagrams = datagrams
+        self.buf = bytearray()
+
+    def feed(self, data: bytes) -> list[Any]:
+        """Messages and :class:`Bad` items found in ``data`` (for a stream, with what was left
+        of the previous call)."""
+        out: list[Any] = []
+        mav = self.mav
+        buf = self.buf
+        buf.extend(data)
+        pos, n = 0, len(buf)
+        while pos < n:
+            mav.buf = bytearray(buf[pos:])
+            mav.buf_index = 0
+            mav.expected_length = 8  # HEADER_LEN_V1 + 2, as pymavlink starts
+            try:
+                m = mav.parse_char(b"")
+            except Exception:  # a parser error must not end the reader
+                out.append(Bad("parser_error", n - pos))
+                pos = n
+                break
+            used = n - pos if not mav.buf else mav.buf_index
+            if m is None:
+                if not self.datagrams:
+                    break  # wait for the rest of the frame
+                out.append(Bad("truncated", n - pos))
+                pos += 1  # the datagram ended inside a frame: rescan after its start marker
+                continue
+            if m.get_type() == "BAD_DATA":
+                reason = str(getattr(m, "reason", ""))
+                if reason.startswith("Bad prefix"):
+                    out.append(Bad("garbage", used))
+                    pos += max(used, 1)
+                    continue
+                key = "bad_crc" if "CRC" in reason else ("unknown_message" if "unknown" in reason else "bad_frame")
+                out.append(Bad(key, used))
+                pos += 1  # rescan from the byte after this frame's start marker
+                continue
+            out.append(m)
+            pos += max(used, 1)
+        self.buf = bytearray() if self.datagrams else bytearray(buf[pos:])
+        return out
+
+
+def open_connection(connection: str, *, baud: int, source_system: int, source_component: int) -> Any:
+    """A pymavlink ``mavutil`` connection speaking MAVLink 2 with ``source_system/component``."""
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(connection, baud=baud, source_system=source_system,
+                                      source_component=source_component, autoreconnect=False)  # fmt: skip
+    mod = mavlink2()
+    conn.mav = mod.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
+    conn.mav.robust_parsing = True
+    conn.WIRE_PROTOCOL_VERSION = "2.0"
+    conn.first_byte = False
+    return conn
+
+
+def is_datagram(conn: Any) -> bool:
+    from pymavlink import mavutil
+
+    return isinstance(conn, mavutil.mavudp)
