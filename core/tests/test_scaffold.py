@@ -1,6 +1,7 @@
 """``modlearn plugin new``: every slot's generated plugin installs, loads and passes its own tests."""
 
 import filecmp
+import importlib.util
 import os
 import subprocess
 import sys
@@ -66,6 +67,28 @@ def test_generated_plugin_installs_loads_and_its_tests_pass(slot, tmp_path):
               cwd=root, pythonpath=site)  # fmt: skip
     assert res.returncode == 0, res.stdout + res.stderr
     assert " passed" in res.stdout and "failed" not in res.stdout
+
+
+def _boundary_rules():
+    spec = importlib.util.spec_from_file_location("repo_boundaries", ROOT / "tests" / "test_boundaries.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("slot", scaffold.SLOTS)
+def test_generated_plugin_keeps_the_architecture_rule(slot, tmp_path):
+    """Generated code imports only modlearn's public modules (tests/test_boundaries.py's rule)."""
+    rules = _boundary_rules()
+    result = scaffold.generate(f"rule_{slot}", slot, tmp_path)
+    bad = [
+        f"{p.name}:{line} {name}"
+        for p in (result.root / "src").rglob("*.py")
+        for line, name in rules.imports_of(p)
+        if (name.split(".")[0] == "modlearn" and not rules._allowed(name))
+        or (name.startswith("modlearn_") and name.split(".")[0] != f"modlearn_rule_{slot}")
+    ]
+    assert not bad, bad
 
 
 def test_generated_names_and_layout(tmp_path):
