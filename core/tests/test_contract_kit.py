@@ -67,7 +67,7 @@ def test_other_gates_pass_the_kit(gate_cls):
     from modlearn.gates import BayesGate, RLCDGate
 
     cls = {"bayes": BayesGate, "rlcd": RLCDGate}[gate_cls]
-    check_gate(lambda: cls(cls.Config()))
+    check_gate(lambda: cls(cls.Config(**({"min_trials": 0} if gate_cls == "bayes" else {}))))
 
 
 def test_bayes_gate_prefers_the_better_module_and_ignores_unseen_pairs():

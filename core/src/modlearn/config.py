@@ -43,13 +43,13 @@ class NewModuleConfig(_Strict):
 
     enabled: bool = Field(True, description="false: never add modules (the monolithic baseline)")
     feed_steps: int = Field(
-        60, ge=0, description="after a module is added, it alone acts and learns for this many steps"
+        60, ge=0, description="after a module is added, it alone acts and learns for at least this many steps"
     )
-    min_visits: int = Field(
-        1,
-        ge=1,
-        description="a transition counts as evidence against a module only if the module has seen its "
-        "(s, a) at least this often; unseen pairs are state novelty, not a new opponent",
+    feed_trials: int = Field(
+        20,
+        ge=0,
+        description="... and for the whole of this many following trials, so that its model can compete "
+        "with the older, more experienced ones before the gate chooses again",
     )
 
 

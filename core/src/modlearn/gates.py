@@ -19,35 +19,174 @@ from modlearn.hookspecs import hookimpl
 from modlearn.interfaces import ComponentConfig, Gate, GateDecision, GateInput
 
 
-class PaperGateConfig(ComponentConfig):
-    window: int = Field(10, ge=1, description="T: how many recent transitions the gate signal covers")
-    lam: float = Field(1.0, gt=0, description="lambda: the scale of each transition's probability")
+class FitConfig(ComponentConfig):
+    """How a module that is right for the current situation differs from one that is wrong."""
+
     min_visits: int = Field(
-        2, ge=1, description="a step is evidence about a module only if the module saw its (s, a) this often"
+        2, ge=1, description="a module knows (s, a) once it has seen it this often; unknown pairs are state novelty"
     )
-    min_evidence: int = Field(5, ge=1, description="evidence steps in the trial each module needs before all_bad")
-    keep_selection: bool = Field(True, description="a new trial starts with the last trial's module")
-    new_module_test: Literal["novelty", "signal"] = Field(
-        "novelty",
-        description="how 'all gating signals are small' is decided: 'signal' thresholds each module's "
-        "windowed signal (every g_i < exp(lambda T signal_threshold)); 'novelty' tests, per module, whether "
-        "successors it never saw from well-known (s, a) come more often than its own experience predicts",
+    coverage_drop: float = Field(
+        0.5,
+        gt=0,
+        lt=1,
+        description="a wrong module knows this share fewer of the (s, a) the trial visits than it usually does",
     )
-    signal_threshold: float = Field(0.05, gt=0, lt=1, description="'signal': mean p below which g_i is small")
-    novel_rate: float = Field(
-        0.5, gt=0, lt=1, description="'novelty': rate of never-seen successors under a changed opponent"
+    novelty_rise: float = Field(
+        0.3, gt=0, lt=1, description="a wrong module sees this much more often successors it never saw there"
     )
-    alarm_odds: float = Field(100.0, gt=1, description="'novelty': likelihood ratio at which a module is wrong")
-    concentration: float = Field(1.0, gt=0, description="'novelty': initial alpha of a module's successor novelty")
-    memory: int = Field(4000, ge=10, description="'novelty': evidence steps each module learns alpha from")
+    baseline_rate: float = Field(0.05, gt=0, le=1, description="learning rate of each module's baseline")
+    min_known: int = Field(5, ge=1, description="known (s, a) in the trial a module needs before it can be wrong")
+    learn_below: float = Field(
+        20.0, description="a mature module learns its baseline only from trials whose LLR stays below this"
+    )
     min_trials: int = Field(
         50,
         ge=0,
         description="a module is judged only after it was the selected one in this many trials: a young "
         "model has too few experiences to evaluate its fitness (paper, section 4.2)",
     )
-    carry: float = Field(
-        0.5, ge=0, le=1, description="'novelty': share of a module's CUSUM carried into the next trial"
+
+
+class TrialFit:
+    """Per step, the log-likelihood ratio "module i is wrong" : "module i is right" (LLR_i).
+
+    Each step gives two observations per module: whether it knows (s, a) (visits >= min_visits)
+    and, if so, whether the successor is new to it there (it expects fewer than half an
+    occurrence in its N tries: p (N + 1) < 1/2). A right module knows a share c of the pairs and
+    is surprised at a rate r, both learned from the trials it explained (running means); a wrong
+    module knows c (1 - coverage_drop) and is surprised at r + novelty_rise. One unknown pair is
+    weak evidence (a new state is no proof of a new opponent); a sustained excess of unknown
+    pairs and new successors is strong evidence. A transition already found new in the trial is
+    not counted again (the models change only between trials).
+
+    Unknown pairs alone never condemn a module: :meth:`condemned` also asks that the module knew
+    at least ``min_known`` of the trial's pairs and that, on those, the new-successor evidence
+    alone already points to "wrong".
+    """
+
+    def __init__(self, config: FitConfig) -> None:
+        self.c = config
+        self.coverage: list[float] = []
+        self.novelty: list[float] = []
+        self.n_learned: list[int] = []
+        self.trials_selected: list[int] = []
+        self._counts = np.zeros((0, 3))  # per module in this trial: steps, known, novel
+        self._known_llr = np.zeros(0)  # per module in this trial: the new-successor part of the LLR
+        self.total = np.zeros(0)  # per module: the LLR summed over this trial so far
+        self.previous = np.zeros(0)  # per module: the LLR of the previous trial
+        self._steps_selected = np.zeros(0)
+        self._novel_seen: set[tuple[int, int, int]] = set()
+
+    @property
+    def n_modules(self) -> int:
+        return len(self.coverage)
+
+    def add_module(self) -> None:
+        self.coverage.append(0.8)
+        self.novelty.append(0.1)
+        self.n_learned.append(0)
+        self.trials_selected.append(0)
+        self._counts = np.vstack([self._counts, np.zeros(3)])
+        self._known_llr = np.append(self._known_llr, 0.0)
+        self.total = np.append(self.total, 0.0)
+        self.previous = np.append(self.previous, 0.0)
+        self._steps_selected = np.append(self._steps_selected, 0)
+
+    def wrong(self, threshold: float) -> np.ndarray:
+        """Modules that this trial shows to be wrong: the trial's LLR passes ``threshold``, the
+        previous trial leaned the same way (the opponent keeps a new policy for a while; a single
+        odd trial is not a new situation), and the known pairs alone agree (:meth:`condemned`)."""
+        return (self.total > threshold) & (self.previous > 0) & self.condemned()
+
+    def condemned(self) -> np.ndarray:
+        """Modules for which the trial's known pairs themselves say "wrong" (see class doc)."""
+        return (self._counts[:, 1] >= self.c.min_known) & (self._known_llr > 0)
+
+    def mature(self) -> np.ndarray:
+        return np.array(self.trials_selected) >= self.c.min_trials
+
+    def end_trial(self, learn: bool) -> None:
+        """Close the trial: the module selected most in it learns its baseline from it (if
+        ``learn``, i.e. nobody found that every module was wrong, and the trial looked right)."""
+        if self.n_modules and self._steps_selected.any():
+            i = int(np.argmax(self._steps_selected))
+            self.trials_selected[i] += 1
+            steps, known, novel = self._counts[i]
+            # a young module learns from every trial; a mature one only from trials that looked
+            # right to it, so that a new situation does not become its norm
+            looked_right = self.trials_selected[i] <= self.c.min_trials or self.total[i] <= self.c.learn_below
+            if learn and looked_right and steps >= 5:
+                self.n_learned[i] += 1
+                rate = max(self.c.baseline_rate, 1.0 / self.n_learned[i])  # running mean, then EMA
+                self.coverage[i] += rate * (known / steps - self.coverage[i])
+                if known >= 5:
+                    self.novelty[i] += rate * (novel / known - self.novelty[i])
+        self._counts[:] = 0
+        self._known_llr[:] = 0
+        self.previous = self.total.copy()
+        self.total[:] = 0
+        self._steps_selected[:] = 0
+        self._novel_seen.clear()
+
+    def note_selected(self, i: int) -> None:
+        self._steps_selected[i] += 1
+
+    def llr(self, observation: GateInput) -> np.ndarray:
+        c = self.c
+        p = np.asarray(observation.prob, dtype=float)
+        visits = np.asarray(observation.visits, dtype=float)
+        known = visits >= c.min_visits
+        novel = known & (p * (visits + 1) < 0.5)
+        counted = np.ones(len(p), bool)
+        t = observation.transition
+        if t is not None and novel.any():
+            if t in self._novel_seen:
+                counted = ~novel  # the same new transition again: no new evidence
+            self._novel_seen.add(t)
+        cov = np.clip(np.array(self.coverage), 0.05, 0.98)
+        nov = np.clip(np.array(self.novelty), 0.02, 0.6)
+        cov_w = cov * (1 - c.coverage_drop)
+        nov_w = np.minimum(nov + c.novelty_rise, 0.95)
+        out = np.where(
+            ~known,
+            np.log((1 - cov_w) / (1 - cov)),
+            np.where(novel, np.log(cov_w * nov_w / (cov * nov)), np.log(cov_w * (1 - nov_w) / (cov * (1 - nov)))),
+        )
+        out = np.where(counted, out, 0.0)
+        part = np.where(novel, np.log(nov_w / nov), np.log((1 - nov_w) / (1 - nov)))
+        self._known_llr += np.where(counted & known, part, 0.0)
+        self.total += out
+        self._counts += np.stack([counted, counted & known, counted & novel], axis=1)
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"coverage": self.coverage, "novelty": self.novelty, "n_learned": self.n_learned,
+                "trials_selected": self.trials_selected}  # fmt: skip
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for key in ("coverage", "novelty", "n_learned", "trials_selected"):
+            setattr(self, key, list(state[key]))
+        self._counts = np.zeros((self.n_modules, 3))
+        self._known_llr = np.zeros(self.n_modules)
+        self.total = np.zeros(self.n_modules)
+        self.previous = np.zeros(self.n_modules)
+        self._steps_selected = np.zeros(self.n_modules)
+
+
+class PaperGateConfig(FitConfig):
+    window: int = Field(10, ge=1, description="T: how many recent transitions the gate signal covers")
+    lam: float = Field(1.0, gt=0, description="lambda: the scale of each transition's probability")
+    keep_selection: bool = Field(True, description="a new trial starts with the last trial's module")
+    new_module_test: Literal["fit", "signal"] = Field(
+        "fit",
+        description="how 'all gating signals are small' is decided: 'signal' thresholds each module's windowed "
+        "signal (every g_i < exp(lambda T signal_threshold)); 'fit' runs a CUSUM per module on the "
+        "evidence that it is wrong for this trial (see TrialFit)",
+    )
+    signal_threshold: float = Field(0.05, gt=0, lt=1, description="'signal': mean p below which g_i is small")
+    min_evidence: int = Field(5, ge=1, description="'signal': steps each module needs in the trial before all_bad")
+    alarm_llr: float = Field(
+        20.0, gt=0, description="'fit': log-likelihood ratio (wrong : right) over a trial at which a module is wrong"
     )
 
 
@@ -58,24 +197,15 @@ class PaperGate(Gate):
 
     and selects argmax_i g_i (ties to the current module).
 
-    Section 3.4 adds a module when "all gating signals g_i become small". Both tests count only
-    steps where the module has experience of (s, a) (``min_visits``), so that an unseen state --
-    novelty of the state, not of the opponent -- does not count against a module:
+    Section 3.4 adds a module when "all gating signals g_i become small". Two tests:
 
-    * ``signal``: every module's mean p over its evidence in the window is below
-      ``signal_threshold``. In an aliased state space a right model often gives its observed
-      transitions only p ~ 0.3 (the successor distribution is wide), so the level of g_i tells a
-      right model from a wrong one poorly.
-    * ``novelty`` (default): a transition is novel to module i when the module expects fewer than
-      half an occurrence of it in its N = visits(s, a) tries (p_i (N + 1) < 1/2). If the module is
-      right, novel successors come as new tables in a Chinese restaurant process,
-      P(novel | N) = alpha_i / (N + alpha_i), with alpha_i learned from the trials the module
-      explained best; under a changed opponent they come at ``novel_rate``. A CUSUM of the
-      log-likelihood ratio says a module is wrong when it passes log(``alarm_odds``); all gates
-      are small when every module is wrong. Between trials the CUSUM keeps the share ``carry``
-      (the opponent keeps its policy within a trial and may change after it), so evidence from
-      consecutive trials adds up while isolated surprises fade. A novel successor after many
-      visits is strong evidence; after few, weak.
+    * ``signal``: every module's mean p over the steps in the window where it knows (s, a) is
+      below ``signal_threshold`` (the literal reading). In an aliased state space a right model
+      often gives its observed transitions only p ~ 0.3 and a wrong one not much less, so this
+      tells them apart poorly.
+    * ``fit`` (default): per module, :class:`TrialFit`'s log-likelihood ratio summed over the
+      trial (the opponent keeps its policy within a trial); all gates are small when every mature
+      module is :meth:`TrialFit.wrong` at ``alarm_llr``.
     """
 
     kind: ClassVar[str] = "paper"
@@ -86,54 +216,13 @@ class PaperGate(Gate):
         self.n_modules = 0
         self._selected = 0
         self._window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.config.window)
-        self._alpha: list[float] = []
-        self._memory: list[deque[tuple[float, bool]]] = []  # (N, novel) of evidence steps, per module
-        self._trial: list[list[tuple[float, bool]]] = []
-        self._cusum = np.zeros(0)
+        self._fit = TrialFit(self.config)
         self._n_ev = np.zeros(0)
-        self._novel_seen: set[tuple[int, int, int]] = set()
-        self._trials_selected = np.zeros(0, dtype=int)  # trials in which each module was selected most
-        self._steps_selected = np.zeros(0, dtype=int)
         self._alarmed = False
 
-    @staticmethod
-    def _fit_alpha(steps: deque[tuple[float, bool]], alpha: float) -> float:
-        """alpha with sum_t alpha / (N_t + alpha) = number of novel steps (moment matching)."""
-        if len(steps) < 500:  # too little experience: keep the prior
-            return alpha
-        n = np.array([x[0] for x in steps])
-        k = float(sum(x[1] for x in steps)) + 1.0  # one pseudo-novelty: alpha never collapses to 0
-        lo, hi = 1e-2, 1e3
-        for _ in range(40):  # bisection in log space; the expectation grows with alpha
-            mid = float(np.sqrt(lo * hi))
-            if np.sum(mid / (n + mid)) < k:
-                lo = mid
-            else:
-                hi = mid
-        return float(np.sqrt(lo * hi))
-
-    def _learn(self) -> None:
-        """After a trial without alarm, the module whose evidence was least novel learns from it."""
-        if self._alarmed or not self.n_modules:
-            return
-        rates = [
-            (sum(nv for _, nv in t) / len(t)) if len(t) >= self.config.min_evidence else np.inf for t in self._trial
-        ]
-        i = int(np.argmin(rates))
-        if not np.isfinite(rates[i]):
-            return
-        self._memory[i].extend(self._trial[i])
-        self._alpha[i] = self._fit_alpha(self._memory[i], self._alpha[i])
-
     def begin_trial(self) -> None:
-        self._learn()
-        if self._steps_selected.any():
-            self._trials_selected[int(np.argmax(self._steps_selected))] += 1
-        self._steps_selected[:] = 0
+        self._fit.end_trial(learn=not self._alarmed)
         self._window.clear()
-        self._trial = [[] for _ in range(self.n_modules)]
-        self._novel_seen.clear()
-        self._cusum = self._cusum * self.config.carry
         self._n_ev = np.zeros(self.n_modules)
         self._alarmed = False
         if not self.config.keep_selection:
@@ -142,117 +231,78 @@ class PaperGate(Gate):
     def add_module(self) -> None:
         self.n_modules += 1
         self._window.clear()  # the new module has no history in the window
-        self._alpha.append(self.config.concentration)
-        self._memory.append(deque(maxlen=self.config.memory))
-        self._trial.append([])
-        self._cusum = np.append(self._cusum, 0.0)
+        self._fit.add_module()
         self._n_ev = np.append(self._n_ev, 0.0)
-        self._trials_selected = np.append(self._trials_selected, 0)
-        self._steps_selected = np.append(self._steps_selected, 0)
 
     def current(self) -> int:
         return self._selected
 
-    def _novelty_alarm(
-        self, p: np.ndarray, visits: np.ndarray, seen: np.ndarray, transition: tuple[int, int, int] | None
-    ) -> bool:
-        c = self.config
-        alpha = np.array(self._alpha)
-        novel = p * (visits + 1) < 0.5
-        if transition is not None and novel.any():
-            # the models change only between trials: the same novel transition again in this trial
-            # is the same evidence, not more
-            if transition in self._novel_seen:
-                seen = seen & ~novel
-            self._novel_seen.add(transition)
-        p_same = alpha / (visits + alpha)  # P(novel successor | the module is right), CRP
-        llr = np.where(novel, np.log(c.novel_rate / p_same), np.log((1 - c.novel_rate) / (1 - p_same)))
-        self._cusum = np.where(seen, np.maximum(0.0, self._cusum + llr), self._cusum)
-        self._n_ev += seen
-        for i in np.flatnonzero(seen):
-            self._trial[i].append((float(visits[i]), bool(novel[i])))
-        mature = self._trials_selected >= c.min_trials
-        return bool(
-            np.all(mature) and np.all(self._n_ev >= c.min_evidence) and np.all(self._cusum > np.log(c.alarm_odds))
-        )
-
     def step(self, observation: GateInput) -> GateDecision:
         c = self.config
         p = np.asarray(observation.prob, dtype=float)
-        visits = np.asarray(observation.visits, dtype=float)
-        seen = visits >= c.min_visits
+        seen = np.asarray(observation.visits) >= c.min_visits
         self._window.append((p, seen))
         probs = np.stack([w[0] for w in self._window])
         log_g = c.lam * probs.sum(axis=0)  # g_i = prod_t exp(lambda p_i^t)
         if log_g[self._selected] < float(log_g.max()) - 1e-12:
             self._selected = int(np.argmax(log_g))
-        self._steps_selected[self._selected] += 1
-        if c.new_module_test == "novelty":
-            all_bad = self._novelty_alarm(p, visits, seen, observation.transition)
+        self._fit.note_selected(self._selected)
+        self._fit.llr(observation)
+        if c.new_module_test == "fit":
+            all_bad = bool(np.all(self._fit.mature()) and np.all(self._fit.wrong(c.alarm_llr)))
         else:
             evidence = np.stack([w[1] for w in self._window])
             n_ev = evidence.sum(axis=0)
             self._n_ev += seen
             mean_seen = np.where(n_ev > 0, (probs * evidence).sum(axis=0) / np.maximum(n_ev, 1), 1.0)
-            all_bad = bool(np.all(self._n_ev >= c.min_evidence) and np.all(mean_seen < c.signal_threshold))
+            all_bad = bool(
+                np.all(self._fit.mature())
+                and np.all(self._n_ev >= c.min_evidence)
+                and np.all(mean_seen < c.signal_threshold)
+            )
         self._alarmed |= all_bad
         return GateDecision(self._selected, all_bad, log_g)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"selected": self._selected, "n_modules": self.n_modules, "alpha": list(self._alpha),
-                "trials_selected": self._trials_selected.tolist(), "cusum": self._cusum.tolist(),
-                "memory": [[list(x) for x in m] for m in self._memory]}  # fmt: skip
+        return {"selected": self._selected, "n_modules": self.n_modules, "fit": self._fit.state_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self._selected = int(state["selected"])
         n = int(state.get("n_modules", self.n_modules))
         self.n_modules = 0
-        self._alpha, self._memory = [], []
-        self._cusum, self._n_ev = np.zeros(0), np.zeros(0)
+        self._fit = TrialFit(self.config)
+        self._n_ev = np.zeros(0)
         for _ in range(n):
             self.add_module()
-        self._alpha = [float(a) for a in state.get("alpha", self._alpha)]
-        self._trials_selected = np.array(state.get("trials_selected", self._trials_selected), dtype=int)
-        self._cusum = np.array(state.get("cusum", self._cusum), dtype=float)
-        for m, saved in zip(self._memory, state.get("memory", []), strict=False):
-            m.extend((float(v), bool(nv)) for v, nv in saved)
+        if "fit" in state:
+            self._fit.load_state_dict(state["fit"])
 
 
-class BayesGateConfig(ComponentConfig):
+class BayesGateConfig(FitConfig):
     stay: float = Field(
         0.999, gt=0, lt=1, description="within a trial, P(the active module stays the same) per step"
     )
     new_prior: float = Field(
-        0.01, gt=0, lt=1, description="prior probability, at a trial's start, that no module fits this trial"
+        1e-6, gt=0, lt=1, description="prior probability, at a trial's start, that no module fits this trial"
     )
-    new_fit: float = Field(
-        0.5,
-        gt=0,
-        le=1,
-        description="how well a module fitted to the new situation is expected to predict, as a fraction "
-        "of the typical probability the selected module gives (learned online)",
-    )
-    decide: float = Field(0.95, gt=0.5, lt=1, description="posterior of 'new' above which a module is added")
-    min_visits: int = Field(2, ge=1, description="a step is evidence about a module if it saw (s, a) this often")
-    min_evidence: int = Field(5, ge=1, description="evidence steps in the trial before a module may be added")
-    floor: float = Field(1e-6, gt=0, lt=1, description="lower bound of a transition's probability")
+    decide: float = Field(0.99, gt=0.5, lt=1, description="posterior of 'new' above which a module is added")
 
 
 class BayesGate(Gate):
-    """A Bayesian filter over which module generated the transitions, plus a "new" hypothesis.
+    """A Bayesian filter over which module fits the current trial, plus a "new" hypothesis.
 
-    Hypotheses: h = 1..M (module i is the right model of this trial) and h = new (none is).
-    At a trial's start the prior is the modules' share of past trials (Dirichlet counts), with
-    ``new_prior`` for "new"; the opponent keeps its policy within a trial, so the hypothesis
-    sticks (``stay``). Each transition multiplies in its likelihood:
+    Hypotheses: h = i (module i is right for this trial; the others are wrong) and h = new
+    (every module is wrong). With :class:`TrialFit`'s per-step LLR_i (wrong : right), the
+    likelihood ratio of h = i to h = new is exp(-LLR_i), so
 
-    * module i: its posterior predictive p_i(s'|s,a) when it has seen (s, a) (``min_visits``),
-      otherwise the reference likelihood below (an unseen state is no evidence either way);
-    * new: the reference likelihood q = new_fit * exp(mean log p of the selected module on its
-      confident steps), i.e. how well a module predicts when it is the right one.
+    log P(h = i | data) = log prior_i - sum_t LLR_i(t) + const,   log P(new | data) = log prior_new + const.
 
-    The selected module is the most probable module; a new module is asked for when the
-    posterior of "new" exceeds ``decide`` -- a likelihood-ratio test, not a threshold on p.
+    At a trial's start the prior is the modules' share of past trials (Dirichlet counts) with
+    ``new_prior`` for "new"; within a trial the hypothesis is sticky (``stay``; the opponent
+    keeps its policy for a trial). The selected module is the most probable module; a module
+    is added when P(new) passes ``decide`` and every module is mature -- a posterior over
+    explanations, not a threshold on p. As with the paper gate, a single odd trial is not a new
+    situation: the previous trial must have leaned to "new" as well (:meth:`TrialFit.wrong`).
     """
 
     kind: ClassVar[str] = "bayes"
@@ -261,74 +311,77 @@ class BayesGate(Gate):
     def __init__(self, config: BayesGateConfig | None = None, *, seed: int = 0, **_: Any) -> None:
         super().__init__(config)
         self.n_modules = 0
-        self._trials: list[float] = []  # per-module count of trials it ended as the selected one
+        self._fit = TrialFit(self.config)
         self._log_post = np.zeros(1)  # modules..., new
-        self._typical_log_p = float(np.log(0.3))
-        self._evidence = 0
         self._selected = 0
+        self._alarmed = False
 
     def _prior(self) -> np.ndarray:
         c = self.config
         if self.n_modules == 0:
             return np.array([1.0])
-        share = (np.array(self._trials) + 1.0) / (np.sum(self._trials) + self.n_modules)
+        counts = np.array(self._fit.trials_selected, dtype=float)
+        share = (counts + 1.0) / (counts.sum() + self.n_modules)
         return np.append(share * (1 - c.new_prior), c.new_prior)
 
     def begin_trial(self) -> None:
-        if self.n_modules and self._evidence:
-            self._trials[self._selected] += 1
+        self._fit.end_trial(learn=not self._alarmed)
+        self._alarmed = False
         self._log_post = np.log(self._prior())
-        self._evidence = 0
+        if self.n_modules:
+            self._selected = int(np.argmax(self._log_post[:-1]))
 
     def add_module(self) -> None:
         self.n_modules += 1
-        self._trials.append(0.0)
-        # the new module takes over the "new" hypothesis' belief
-        old = np.exp(self._log_post - self._log_post.max())
-        old = old / old.sum()
-        post = np.append(old, 0.0) if self.n_modules > 1 else np.array([1.0, 0.0])
-        if self.n_modules > 1:
-            post[-2], post[-1] = old[-1], self.config.new_prior
-            post = post / post.sum()
-        self._log_post = np.log(np.maximum(post, 1e-300))
-        self._selected = self.n_modules - 1 if self.n_modules > 1 else 0
+        self._fit.add_module()
+        post = np.exp(self._log_post - self._log_post.max())
+        post /= post.sum()
+        if self.n_modules == 1:
+            self._log_post = np.log(self._prior())
+        else:  # the new module takes over the belief in "new"
+            new = np.append(post[:-1], [post[-1], self.config.new_prior])
+            self._log_post = np.log(np.maximum(new / new.sum(), 1e-300))
+        self._selected = self.n_modules - 1
 
     def current(self) -> int:
         return self._selected
 
     def step(self, observation: GateInput) -> GateDecision:
         c = self.config
-        p = np.maximum(np.asarray(observation.prob, dtype=float), c.floor)
-        seen = np.asarray(observation.visits) >= c.min_visits
-        log_q = self._typical_log_p + np.log(c.new_fit)
-        log_lik = np.append(np.where(seen, np.log(p), log_q), log_q)
-        # sticky transition between hypotheses, then the likelihood (a forward-algorithm step)
+        self._fit.note_selected(self._selected)
+        llr = self._fit.llr(observation)
+        # among the modules that know (s, a) and expected the successor, the better predictor
+        # gains: log p_i relative to their mean (this leaves the comparison with "new" unbiased)
+        p = np.asarray(observation.prob, dtype=float)
+        visits = np.asarray(observation.visits, dtype=float)
+        usual = (visits >= c.min_visits) & (p * (visits + 1) >= 0.5)
+        if usual.sum() > 1:
+            lp = np.log(np.maximum(p, 1e-12))
+            llr = llr - np.where(usual, lp - lp[usual].mean(), 0.0)
         post = np.exp(self._log_post - self._log_post.max())
         post /= post.sum()
         k = len(post)
-        moved = post * c.stay + (1 - c.stay) * (1 - post) / max(k - 1, 1)
-        self._log_post = np.log(np.maximum(moved, 1e-300)) + log_lik
+        moved = post * c.stay + (1 - c.stay) * (1 - post) / max(k - 1, 1)  # sticky hypothesis
+        self._log_post = np.log(np.maximum(moved, 1e-300)) + np.append(-llr, 0.0)
         self._log_post -= self._log_post.max()
-        if seen.any():
-            self._evidence += 1
-        mods = self._log_post[:-1]
-        self._selected = int(np.argmax(mods))
+        self._selected = int(np.argmax(self._log_post[:-1]))
         post = np.exp(self._log_post)
         post /= post.sum()
-        if seen[self._selected] and post[self._selected] > c.decide:
-            self._typical_log_p += 0.01 * (float(np.log(p[self._selected])) - self._typical_log_p)
-        all_bad = bool(post[-1] > c.decide and self._evidence >= c.min_evidence)
+        all_bad = bool(post[-1] > c.decide and np.all(self._fit.mature()) and np.all(self._fit.wrong(0.0)))
+        self._alarmed |= all_bad
         return GateDecision(self._selected, all_bad, post[:-1])
 
     def state_dict(self) -> dict[str, Any]:
-        return {"selected": self._selected, "trials": list(self._trials), "typical_log_p": self._typical_log_p,
-                "n_modules": self.n_modules}  # fmt: skip
+        return {"selected": self._selected, "n_modules": self.n_modules, "fit": self._fit.state_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        n = int(state["n_modules"])
+        self.n_modules = 0
+        self._fit = TrialFit(self.config)
+        for _ in range(n):
+            self.add_module()
+        self._fit.load_state_dict(state["fit"])
         self._selected = int(state["selected"])
-        self._trials = [float(x) for x in state["trials"]]
-        self._typical_log_p = float(state["typical_log_p"])
-        self.n_modules = int(state["n_modules"])
         self._log_post = np.log(self._prior())
 
 

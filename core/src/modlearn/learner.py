@@ -69,6 +69,8 @@ class ModularAgent:
         self.modules: list[Module] = []
         self.active = 0
         self.feed_left = 0  # steps the newest module still acts and learns alone
+        self.feed_trials_left = 0  # whole trials it still does
+        self._feed_trial = False
         self.learning = True
         self._window: deque[tuple[int, int]] = deque(maxlen=int(getattr(cfg.gate, "window", 10)))
         self._trial = 0
@@ -101,7 +103,15 @@ class ModularAgent:
         self._window.clear()
         for i, m in enumerate(self.modules):
             self._reseed(m.planner, derive_seed(self.seed, trial, i, 3))
-        self.active = self.n_modules - 1 if self.feed_left > 0 else self.gate.current()
+        self._feed_trial = self.feed_trials_left > 0 and self.learning
+        if self._feed_trial:
+            self.feed_trials_left -= 1
+        self.active = self.n_modules - 1 if self._feeding else self.gate.current()
+
+    @property
+    def _feeding(self) -> bool:
+        """The newest module acts and learns alone (section 3.4: fed "for a while")."""
+        return self.feed_left > 0 or self._feed_trial
 
     @staticmethod
     def _reseed(planner: Planner, seed: int) -> None:
@@ -124,15 +134,16 @@ class ModularAgent:
         decision = self.gate.step(GateInput(prob=probs, visits=visits, opponent_policy=opponent,
                                             transition=(int(state), int(action), int(next_state))))  # fmt: skip
         added = False
-        if self.feed_left > 0:
+        if self._feeding:
             selected = self.n_modules - 1
-            self.feed_left -= 1
+            self.feed_left = max(0, self.feed_left - 1)
         else:
             selected = decision.selected
             nm = self.cfg.new_module
             if decision.all_bad and self.learning and nm.enabled and self.n_modules < self.cfg.max_modules:
                 selected = self.add_module()
                 self.feed_left = nm.feed_steps
+                self.feed_trials_left = nm.feed_trials
                 added = True
                 self._hand_over_window(selected)
         if self.learning:
@@ -173,6 +184,7 @@ class ModularAgent:
             "version": CHECKPOINT_VERSION,
             "n_modules": self.n_modules,
             "feed_left": self.feed_left,
+            "feed_trials_left": self.feed_trials_left,
             "active": self.active,
             "steps_selected": [m.steps_selected for m in self.modules],
             "gate": self.gate.state_dict(),
@@ -202,5 +214,6 @@ class ModularAgent:
             if m.predictor.n_transitions:
                 m.planner.plan(m.predictor.planning_model())
         self.feed_left = int(state["feed_left"])
+        self.feed_trials_left = int(state.get("feed_trials_left", 0))
         self.active = int(state["active"])
         self.gate.load_state_dict(state["gate"])

@@ -272,19 +272,24 @@ def check_gate(make: Callable[[], Gate], *, steps: int = 60) -> None:
     if np.asarray(decision.signal).shape != (2,):
         raise _fail(gate, "signal must have one entry per module")
 
-    gate.begin_trial()
-    for _ in range(steps):
-        decision = gate.step(GateInput(prob=np.array([1e-4, 1e-4]), visits=visits))
-    if not decision.all_bad:
-        raise _fail(gate, "all_bad must become True when every experienced module predicts very badly")
+    fired = False
+    for _ in range(3):  # a gate may want the evidence of more than one trial
+        gate.begin_trial()
+        for _ in range(steps):
+            fired |= gate.step(GateInput(prob=np.array([1e-4, 1e-4]), visits=visits)).all_bad
+    if not fired:
+        raise _fail(gate, "all_bad must become True when every experienced module predicts very badly "
+                          "for three trials")  # fmt: skip
 
     fresh = make()
     fresh.add_module()
     fresh.add_module()
-    fresh.begin_trial()
-    for _ in range(steps):
-        decision = fresh.step(GateInput(prob=np.array([1e-4, 1e-4]), visits=np.zeros(2)))
-    if decision.all_bad:
+    fired = False
+    for _ in range(3):
+        fresh.begin_trial()
+        for _ in range(steps):
+            fired |= fresh.step(GateInput(prob=np.array([1e-4, 1e-4]), visits=np.zeros(2))).all_bad
+    if fired:
         raise _fail(gate, "transitions no module has seen (visits 0) are state novelty and must not set all_bad")
 
     state = gate.state_dict()
