@@ -10,52 +10,11 @@ from pathlib import Path
 
 import pytest
 import yaml
-from modlearn.config import ConfigError, load_config
+from modlearn.config import ConfigError
 from modlearn.deploy import Deployment, load_agent, load_deploy_config
 from modlearn.plugins import get_plugins
-from modlearn.training import train
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def sim_kick_rate(run_dir: Path, policy: str, trials: int = 6) -> float:
-    """How often the run's greedy agent kicks the ball in plain simulation."""
-    from modlearn.learner import derive_seed
-    from modlearn.training import build, load_run_config, read_checkpoint
-
-    plugins = get_plugins()
-    env, agent, _ = build(load_run_config(run_dir, plugins), plugins)
-    read_checkpoint(run_dir, agent)
-    agent.learning, agent.feed_left = False, 0
-    kicked = 0
-    for t in range(trials):
-        s, _ = env.reset(seed=derive_seed(77, t), options={"opponent_policy": policy})
-        agent.begin_trial(10_000 + t)
-        while True:
-            a = agent.act(s, explore=False)
-            s2, r, term, trunc, info = env.step(a)
-            agent.observe(s, a, s2, r, term, policy)
-            s = s2
-            if term or trunc:
-                break
-        kicked += info["kicks"] > 0
-    env.close()
-    return kicked / trials
-
-
-@pytest.fixture(scope="module")
-def trained_run(tmp_path_factory) -> Path:
-    """Train briefly: 100-trial chunks of examples/passing.yaml (at most 600 trials) until the
-    greedy agent reaches and kicks the ball in simulation."""
-    plugins = get_plugins()
-    cfg = load_config(ROOT / "examples" / "passing.yaml", plugins.registry)
-    run_dir = tmp_path_factory.mktemp("run")
-    train(cfg, run_dir=run_dir, plugins=plugins, stop_after=200)
-    for _ in range(4):
-        if sim_kick_rate(run_dir, "block_right") >= 0.5:
-            break
-        train(cfg, run_dir=run_dir, resume=True, plugins=plugins, stop_after=100)
-    return run_dir
 
 
 def deploy_cfg(tmp_path: Path, channel: str, **extra) -> Path:

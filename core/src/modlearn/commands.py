@@ -78,14 +78,15 @@ def eval_command(
     run_dir: Annotated[Path, typer.Argument(help="a run directory")],
     trials: Annotated[int, typer.Option(help="trials per opponent policy")] = 50,
     as_json: Annotated[bool, typer.Option("--json")] = False,
+    greedy: Annotated[bool, typer.Option("--greedy", help="no exploration at all")] = False,
 ) -> None:
-    """Evaluate a run's greedy policy against each opponent policy."""
+    """Evaluate a run's policy (gate included, learning off) against each opponent policy."""
     from modlearn.training import evaluate
 
     if not (run_dir / "config.yaml").exists():
         fail(f"{run_dir}: not a run directory (no config.yaml)")
     try:
-        result = evaluate(run_dir, trials=trials)
+        result = evaluate(run_dir, trials=trials, greedy=greedy)
     except (ConfigError, ValueError) as exc:
         fail(f"error: {exc}")
     (run_dir / "eval.json").write_text(json.dumps(result, indent=2))

@@ -63,6 +63,11 @@ def deploy_model(registry: Registry) -> type[BaseModel]:
         hold_action=(bool, Field(True, description="keep an action until the state changes (as in training)")),
         hold_max_frames=(int, Field(10, ge=1, description="with hold_action: decide at least this often")),
         auto_kick=(bool, Field(True, description="kick whenever the perception says the ball is kickable")),
+        explore=(bool, Field(
+            True,
+            description="act with the planner's remaining exploration (tiny in well-known states); "
+            "false = purely greedy, which can loop between aliased states",
+        )),  # fmt: skip
         actions=(ActionsConfig, ActionsConfig()),
         drive=(_slot_union(registry, "drive"), ...),
         perception=(_slot_union(registry, "perception"), ...),
@@ -215,7 +220,7 @@ class Deployment:
             episode = 0
             obs = self.robot.reset(seed=cfg.seed)
             agent.begin_trial(episode)
-            decided, action, held = obs.state, agent.act(obs.state, explore=False), 0
+            decided, action, held = obs.state, agent.act(obs.state, explore=cfg.explore), 0
             start = last = time.perf_counter()
             deadline = start
             while True:
@@ -243,13 +248,13 @@ class Deployment:
                     gc.collect()
                     obs = self.robot.reset(seed=cfg.seed + episode)
                     agent.begin_trial(episode)
-                    decided, action, held = obs.state, agent.act(obs.state, explore=False), 0
+                    decided, action, held = obs.state, agent.act(obs.state, explore=cfg.explore), 0
                 else:
                     held += 1
                     if not cfg.hold_action or obs.state != decided or held >= cfg.hold_max_frames:
                         res = agent.observe(decided, action, obs.state, 0.0, False)
                         stats.selected = res.selected
-                        decided, action, held = obs.state, agent.act(obs.state, explore=False), 0
+                        decided, action, held = obs.state, agent.act(obs.state, explore=cfg.explore), 0
                 stats.modules_used.add(agent.active)
                 result = self.robot.act(obs, actions.velocity(action), now)
                 stats.cycles += 1

@@ -121,8 +121,8 @@ class ModularAgent:
             pass
 
     def act(self, state: int, *, explore: bool = True) -> int:
-        """The selected module's action for ``state``."""
-        return self.modules[self.active].planner.act(int(state), explore=explore and self.learning)
+        """The selected module's action for ``state`` (``explore``: with the planner's exploration)."""
+        return self.modules[self.active].planner.act(int(state), explore=explore)
 
     def observe(
         self, state: int, action: int, next_state: int, reward: float, terminal: bool, opponent: str | None = None
@@ -180,6 +180,10 @@ class ModularAgent:
             if m.pending:
                 raise RuntimeError("save() between trials only: module has pending transitions")
             m.predictor.save(folder / f"module{i}.predictor")
+            try:  # the planner's values too, so that a loaded agent acts exactly as it did
+                m.planner.save(folder / f"module{i}.planner")
+            except NotImplementedError:
+                pass
         state = {
             "version": CHECKPOINT_VERSION,
             "n_modules": self.n_modules,
@@ -211,7 +215,10 @@ class ModularAgent:
         for i, m in enumerate(self.modules):
             m.predictor = pred_cls.load(folder / f"module{i}.predictor")
             m.steps_selected = int(state["steps_selected"][i])
-            if m.predictor.n_transitions:
+            saved = folder / f"module{i}.planner"
+            if saved.exists():
+                m.planner.load_state(saved)
+            elif m.predictor.n_transitions:
                 m.planner.plan(m.predictor.planning_model())
         self.feed_left = int(state["feed_left"])
         self.feed_trials_left = int(state.get("feed_trials_left", 0))

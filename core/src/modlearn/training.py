@@ -334,9 +334,12 @@ def train(
     return run
 
 
-def evaluate(run_dir: Path, *, trials: int = 50, plugins: Plugins | None = None, seed: int = 10_000) -> dict[str, Any]:
-    """Greedy policy of a run's checkpoint (gate included, no learning) against each opponent
-    policy; success with a 95% Wilson interval."""
+def evaluate(
+    run_dir: Path, *, trials: int = 50, plugins: Plugins | None = None, seed: int = 10_000, greedy: bool = False
+) -> dict[str, Any]:
+    """The policy of a run's checkpoint (gate included, no learning) against each opponent
+    policy; success with a 95% Wilson interval. By default the planner keeps its remaining
+    exploration (which fades with a state's experience); ``greedy`` turns it off."""
     from modlearn.analysis import wilson_interval
 
     plugins = plugins or get_plugins()
@@ -352,7 +355,7 @@ def evaluate(run_dir: Path, *, trials: int = 50, plugins: Plugins | None = None,
             state, _info = env.reset(seed=derive_seed(seed, t), options={"opponent_policy": policy})
             agent.begin_trial(seed + t)
             while True:
-                action = agent.act(state, explore=False)
+                action = agent.act(state, explore=not greedy)
                 nxt, reward, term, trunc, info = env.step(action)
                 agent.observe(state, action, nxt, reward, term, policy)
                 state = nxt
@@ -362,4 +365,5 @@ def evaluate(run_dir: Path, *, trials: int = 50, plugins: Plugins | None = None,
         lo, hi = wilson_interval(wins, trials)
         results[policy] = {"trials": trials, "success": wins / trials, "ci95": [lo, hi]}
     env.close()
-    return {"run_dir": str(run_dir), "trials_trained": done, "modules": agent.n_modules, "policies": results}
+    return {"run_dir": str(run_dir), "trials_trained": done, "modules": agent.n_modules, "greedy": greedy,
+            "policies": results}  # fmt: skip

@@ -267,7 +267,7 @@ class DPPlanner(Planner):
         try:
             with os.fdopen(fd, "wb") as f:
                 np.savez(f, meta=np.array(json.dumps(meta)), V=self.V, state_ptr=self._state_ptr,
-                         row_action=self._row_action, qrow=self._qrow)  # fmt: skip
+                         row_action=self._row_action, qrow=self._qrow, state_visits=self._state_visits)  # fmt: skip
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):
@@ -280,6 +280,7 @@ class DPPlanner(Planner):
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
                 arrays = {k: z[k] for k in ("V", "state_ptr", "row_action", "qrow")}
+                visits = z["state_visits"] if "state_visits" in z.files else None
         except Exception as exc:  # noqa: BLE001 -- zip, key and JSON errors alike
             raise ValueError(f"{path}: not a readable dp planner file ({exc})") from None
         if meta.get("magic") != _MAGIC or meta.get("version") != _VERSION:
@@ -305,3 +306,5 @@ class DPPlanner(Planner):
             q,
         )
         self._solved = bool(meta["solved"])
+        if visits is not None and visits.shape == (self.n_states,):
+            self._state_visits = visits.astype(np.float64)

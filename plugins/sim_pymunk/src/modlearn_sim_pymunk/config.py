@@ -60,7 +60,7 @@ class PassingConfig(ComponentConfig):
     reception_radius: float = Field(0.6, gt=0, description="reception zone around a teammate [m]")
     reward_success: float = 1.0
     reward_failure: float = 0.0
-    step_cost: float = Field(0.0005, ge=0, description="subtracted per camera frame")
+    step_cost: float = Field(0.002, ge=0, description="subtracted per camera frame")
 
     # --- timing
     frame_dt: float = Field(0.033, gt=0, description="camera frame period = decision period [s]")

@@ -243,10 +243,11 @@ class PassingEnv(Environment, gym.Env):
         bx, by = view.ball
         rr = cfg.reception_radius
         (lx, ly), (rx, ry) = cfg.teammate_left, cfg.teammate_right
-        if world.events.touched_mate == 1 or (bx - lx) ** 2 + (by - ly) ** 2 <= rr * rr:
-            return Outcome.SUCCESS_LEFT
-        if world.events.touched_mate == 2 or (bx - rx) ** 2 + (by - ry) ** 2 <= rr * rr:
-            return Outcome.SUCCESS_RIGHT
+        if view.kicked:  # a pass is a kick: a ball pushed into a zone is not one (section 4.2)
+            if world.events.touched_mate == 1 or (bx - lx) ** 2 + (by - ly) ** 2 <= rr * rr:
+                return Outcome.SUCCESS_LEFT
+            if world.events.touched_mate == 2 or (bx - rx) ** 2 + (by - ry) ** 2 <= rr * rr:
+                return Outcome.SUCCESS_RIGHT
         if not (0.0 <= bx <= cfg.field_width and 0.0 <= by <= cfg.field_length):
             return Outcome.OUT_OF_BOUNDS
         if view.kicked:
