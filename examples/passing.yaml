@@ -14,8 +14,8 @@ agent:
   planner:
     kind: dp
     gamma: 0.99
-    epsilon: 0.2
-    epsilon_visits: 30
+    epsilon: 0.1
+    epsilon_visits: 100
   gate:
     kind: paper
     window: 10

@@ -31,7 +31,7 @@ class PassingConfig(ComponentConfig):
 
     # --- start positions (Fig. 5)
     passer_start: Pose = (2.0, 0.7, math.pi / 2)
-    ball_start: Point = (2.0, 1.5)
+    ball_start: Point = (2.0, 1.25)
     opponent_start: Pose = (2.0, 2.4, -math.pi / 2)
     teammate_left: Point = (0.8, 2.8)
     teammate_right: Point = (3.2, 2.8)
@@ -53,7 +53,7 @@ class PassingConfig(ComponentConfig):
     # --- kicker
     kick_speed: float = Field(2.5, gt=0, description="ball speed right after a kick [m/s]")
     kick_depth: float = Field(0.1, gt=0, description="kick region depth in front of the contact point [m]")
-    kick_half_width: float = Field(0.09, gt=0, description="kick region half width [m]")
+    kick_half_width: float = Field(0.14, gt=0, description="kick region half width [m]")
     kick_cooldown: float = Field(0.5, ge=0, description="[s]")
 
     # --- outcomes and reward
@@ -70,7 +70,7 @@ class PassingConfig(ComponentConfig):
     hold_max_frames: int = Field(10, ge=1, description="cap on frames per held step")
 
     # --- omni-directional camera
-    mirror_d0: float = Field(1.2, gt=0, description="r = d / (d + d0): image radius (1 = rim) of ground distance d")
+    mirror_d0: float = Field(1.6, gt=0, description="r = d / (d + d0): image radius (1 = rim) of ground distance d")
     angle_bin_start: float = Field(
         0.5,
         ge=0,
