@@ -112,7 +112,7 @@ _commands_added = False
 def main() -> None:
     global _commands_added
     if not _commands_added:
-        from modlearn import commands  # noqa: F401  (train, eval, plot, experiment)
+        from modlearn import commands, deploy, scaffold  # noqa: F401  (their commands join the app)
 
         _add_plugin_commands()
         _commands_added = True

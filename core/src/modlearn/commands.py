@@ -164,5 +164,3 @@ def fig7_command(
         out.print(f"{name:>20}: stage success {stages}  modules {c['final_modules']}  "
                   f"sel.acc {c['stage3_selection_accuracy']}")  # fmt: skip
     out.print(f"wrote {output / 'summary.json'} and {output / 'fig7.png'}")
-from modlearn import deploy  # noqa: E402,F401
-from modlearn import scaffold  # noqa: E402,F401

@@ -10,6 +10,7 @@ at the end of each trial.
 from __future__ import annotations
 
 import json
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,15 +32,21 @@ class Module:
     planner: Planner
     pending: list[tuple[int, int, int, float, bool]] = field(default_factory=list)
     steps_selected: int = 0
+    seconds: dict[str, float] = field(default_factory=lambda: {"update": 0.0, "plan": 0.0})
 
     def flush(self) -> bool:
         """Store the pending transitions in the model and re-plan (eq. 1-3); True if any."""
         if not self.pending:
             return False
+        t0 = time.perf_counter()
         s, a, s2, r, t = (np.array(col) for col in zip(*self.pending, strict=True))
         self.predictor.update(s.astype(np.int64), a.astype(np.int64), s2.astype(np.int64), r.astype(float), t.astype(bool))
         self.pending.clear()
-        self.planner.plan(self.predictor.planning_model())
+        model = self.predictor.planning_model()
+        t1 = time.perf_counter()
+        self.planner.plan(model)
+        self.seconds["update"] += t1 - t0
+        self.seconds["plan"] += time.perf_counter() - t1
         return True
 
 

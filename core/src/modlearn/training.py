@@ -106,9 +106,9 @@ def run_trial(
             if not terminated and outcome is Outcome.NONE:
                 outcome = Outcome.TIMEOUT
             break
-    tp = time.perf_counter()
+    before = {k: sum(m.seconds[k] for m in agent.modules) for k in ("update", "plan")}
     updated = agent.end_trial()
-    plan_time = time.perf_counter() - tp
+    after = {k: sum(m.seconds[k] for m in agent.modules) for k in ("update", "plan")}
     return {
         "trial": trial,
         "opponent": opponent,
@@ -124,7 +124,8 @@ def run_trial(
             "total": round(time.perf_counter() - t0, 6),
             "simulation": round(sim_time, 6),
             "gating": round(gate_time, 6),
-            "update_and_plan": round(plan_time, 6),
+            "model_update": round(after["update"] - before["update"], 6),
+            "planning": round(after["plan"] - before["plan"], 6),
         },
     }
 

@@ -43,7 +43,7 @@ class PassingConfig(ComponentConfig):
     passer_max_omega: float = Field(2.0, gt=0, description="|w_d| for actions +-1 [rad/s]")
     passer_accel: float = Field(3.0, gt=0, description="linear acceleration limit [m/s^2]")
     passer_angular_accel: float = Field(12.0, gt=0, description="angular acceleration limit [rad/s^2]")
-    opponent_max_speed: float = Field(0.8, gt=0, description="[m/s]")
+    opponent_max_speed: float = Field(1.5, gt=0, description="[m/s]")
     opponent_max_omega: float = Field(3.0, gt=0, description="[rad/s]")
     opponent_accel: float = Field(3.0, gt=0, description="[m/s^2]")
     drive_force_factor: float = Field(
@@ -81,7 +81,7 @@ class PassingConfig(ComponentConfig):
 
     # --- opponent
     opponent_policy: str = Field("block_left", description="policy when reset() names none")
-    opponent_react_delay: float = Field(0.3, ge=0, description="time before the opponent leaves its start [s]")
+    opponent_react_delay: float = Field(0.0, ge=0, description="time before the opponent leaves its start [s]")
     lane_fraction: float = Field(0.5, gt=0, lt=1, description="where on the ball->teammate lane a blocker stands")
 
     @model_validator(mode="after")

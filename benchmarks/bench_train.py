@@ -1,0 +1,65 @@
+"""Wall time of one 1000-trial seed of the multi-module learner with the schedule, on one core.
+
+Runs examples/passing.yaml (seed 0) in this process and splits the time, from the per-trial
+figures every run records, into simulation (env.step), gating (every module's prob/visits and the
+gate), model update (predictor.update + planning_model) and planning (planner.plan).
+
+    python benchmarks/bench_train.py [--config examples/passing.yaml] [--seed 0]
+
+The last line is a JSON object with seconds_per_1000_trials and the split. Target: <= 30 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+from modlearn.config import load_config  # noqa: E402
+from modlearn.plugins import get_plugins  # noqa: E402
+from modlearn.training import read_metrics, train  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=str(ROOT / "examples" / "passing.yaml"))
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    plugins = get_plugins()
+    cfg = load_config(args.config, plugins.registry, [f"seed={args.seed}"])
+    n = sum(s.trials for s in cfg.schedule)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        train(cfg, run_dir=Path(tmp) / "run", plugins=plugins)
+        wall = time.perf_counter() - t0
+        recs = read_metrics(Path(tmp) / "run")
+    split = {k: sum(r["seconds"][k] for r in recs) for k in ("simulation", "gating", "model_update", "planning")}
+    trial_total = sum(r["seconds"]["total"] for r in recs)
+    scale = 1000 / n
+    out = {
+        "seconds_per_1000_trials": round(wall * scale, 2),
+        "simulation_s": round(split["simulation"] * scale, 2),
+        "gating_s": round(split["gating"] * scale, 2),
+        "model_update_s": round(split["model_update"] * scale, 2),
+        "planning_s": round(split["planning"] * scale, 2),
+        "other_s": round((wall - sum(split.values())) * scale, 2),
+        "in_trials_s": round(trial_total * scale, 2),
+        "trials": n,
+        "steps": sum(r["steps"] for r in recs),
+        "final_modules": recs[-1]["modules"],
+    }
+    for k, v in out.items():
+        print(f"{k:>24}: {v}")
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
