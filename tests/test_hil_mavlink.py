@@ -76,7 +76,9 @@ def test_trained_agent_kicks_the_ball_over_mavlink(trained_run, tmp_path, motion
     assert summary["kick_requests"] > 0 and summary["drive"]["kicks"] > 0
     assert summary["drive"]["health"] in ("OK", "DEGRADED") and not summary["drive"]["estop"]
     assert summary["p99_jitter_ms"] < 10 and 25 < summary["rate_hz"] < 35
-    assert dep.emulator.velocity == pytest.approx((0.0, 0.0, 0.0), abs=0.05)  # stopped at the end
+    # told to stop at the end: a zero setpoint, then disarmed (the vehicle then brakes at its own
+    # deceleration, so the test may end while it still rolls)
+    assert dep.emulator.target == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
     assert not dep.emulator.armed
     assert dep.drive.lifecycle.value == "unconfigured" and dep.perception.lifecycle.value == "unconfigured"
     assert threading.active_count() == before
