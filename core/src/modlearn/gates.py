@@ -468,6 +468,9 @@ class OracleGate(Gate):
     def current(self) -> int:
         return self._selected
 
+    def observe_truth(self, opponent_policy: str | None) -> None:
+        self.select_for(opponent_policy)  # the right module from the trial's first action on
+
     def select_for(self, policy: str | None) -> bool:
         """Point at ``policy``'s module; return True if it needs a module that does not exist."""
         if policy is None:

@@ -24,17 +24,26 @@ Hardware-in-the-loop: a perception source that is a simulator also implements
 simulated robot moves as the (emulated) motors turn. Neither component knows the other; the core
 composes them. A drive may also offer :meth:`Drive.make_emulator` (a device emulator for dry runs,
 started by ``modlearn deploy --emulate``).
+
+:class:`SafeDrive` is a :class:`Drive` base class with the transport-independent safety
+behaviour (command validation, latched e-stop and DEAD, counters and error log, health, speed
+clamp and acceleration slew limits from :class:`DriveLimits`, host watchdog timing); a plugin's
+drive adds only its transport.
 """
 
 from __future__ import annotations
 
 import enum
 import math
+import threading
 import time
 from abc import ABC, abstractmethod
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol, runtime_checkable
+
+from pydantic import BaseModel, ConfigDict, Field
 
 from modlearn.interfaces import Component
 
@@ -49,6 +58,11 @@ __all__ = [
     "Observation",
     "HardwareComponent",
     "Drive",
+    "DriveLimits",
+    "SafeDrive",
+    "clamp_body",
+    "slew",
+    "limit_velocity",
     "Perception",
     "Actuated",
     "Emulator",
@@ -252,6 +266,258 @@ class Drive(HardwareComponent):
     def make_emulator(self) -> Emulator:
         """A device emulator matching this drive's configuration, for dry runs and tests."""
         raise NotImplementedError(f"{type(self).__name__} has no emulator")
+
+
+Vector3 = tuple[float, float, float]
+
+
+class DriveLimits(BaseModel):
+    """Command limits of a drive: the speed clamp and the acceleration slew limits that
+    :meth:`SafeDrive.write` applies before the command reaches the device."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    max_speed: float = Field(1.2, gt=0, description="|(vx, vy)| clamp [m/s]")
+    max_omega: float = Field(3.0, gt=0, description="|omega| clamp [rad/s]")
+    max_accel: float = Field(3.0, gt=0, description="slew limit on (vx, vy) [m/s^2]")
+    max_angular_accel: float = Field(12.0, gt=0, description="slew limit on omega [rad/s^2]")
+
+
+def clamp_body(vx: float, vy: float, omega: float, max_speed: float, max_omega: float) -> Vector3:
+    """Clamp the translation's magnitude (keeping its direction) and the rotation."""
+    s = math.hypot(vx, vy)
+    if s > max_speed:
+        vx, vy = vx * max_speed / s, vy * max_speed / s
+    return vx, vy, min(max(omega, -max_omega), max_omega)
+
+
+def slew(current: Vector3, target: Vector3, dv: float, dw: float) -> Vector3:
+    """Move ``current`` toward ``target`` by at most ``dv`` (translation, as a vector) and ``dw``."""
+    ex, ey = target[0] - current[0], target[1] - current[1]
+    e = math.hypot(ex, ey)
+    if e <= dv:
+        vx, vy = target[0], target[1]
+    else:
+        vx, vy = current[0] + ex * dv / e, current[1] + ey * dv / e
+    ew = target[2] - current[2]
+    w = target[2] if abs(ew) <= dw else current[2] + math.copysign(dw, ew)
+    return vx, vy, w
+
+
+def limit_velocity(current: Vector3, target: BodyVelocity, limits: DriveLimits, dt: float) -> Vector3:
+    """The velocity to send after ``dt`` seconds at ``current``: ``target`` clamped to the speed
+    limits, approached no faster than the acceleration limits."""
+    t = clamp_body(*target.as_tuple(), limits.max_speed, limits.max_omega)
+    return slew(current, t, limits.max_accel * dt, limits.max_angular_accel * dt)
+
+
+class SafeDrive(Drive):
+    """A :class:`Drive` with the safety behaviour every transport shares.
+
+    It keeps the target (:meth:`command` rejects non-finite values, zeroes the target while
+    e-stopped or DEAD and queues a kick), the latched e-stop (cleared only by :meth:`clear_estop`
+    while INACTIVE) and the latched DEAD state (re-armed only by ``deactivate`` + ``activate``:
+    :meth:`_rearm`), event counters and the error log, :attr:`health` (DEGRADED for
+    ``degraded_hold_s`` after an error), the velocity to send each cycle
+    (:meth:`_limited_velocity`, :func:`limit_velocity`) and the host watchdog's timing
+    (:meth:`_write_overdue`). The config must have ``limits`` (a :class:`DriveLimits`) and
+    ``watchdog_s`` [s].
+
+    A subclass implements the transport: ``_zero_now`` (zero velocity to the device at once,
+    from any thread), ``_estop_now`` (the e-stop to the device), ``read``, ``write`` (using
+    :meth:`_limited_velocity`, :meth:`_kick_due` and :meth:`_mark_written`) and the lifecycle
+    callbacks (``on_activate`` starts with :meth:`_rearm`). Counters and errors may be recorded
+    from any thread; ``_lock`` (re-entrant) guards them.
+    """
+
+    degraded_hold_s: ClassVar[float] = 2.0  #: health stays DEGRADED this long after a transient problem
+    stall_error: ClassVar[str] = "control loop stalled: zero velocity sent"  #: the watchdog's error
+
+    def __init__(self, config: Any = None, **context: Any) -> None:
+        super().__init__(config, **context)
+        self._lock = threading.RLock()
+        self.counters: Counter[str] = Counter()
+        self._errors: dict[str, None] = {}
+        self._estop = False
+        self._estop_confirmed = False
+        self._dead = False
+        self._degraded_until = 0.0
+        SafeDrive._reset_motion(self)
+
+    def _reset_motion(self) -> None:
+        """Forget the commanded and measured motion (construction, activation); extended by
+        subclasses."""
+        self._target = ZERO
+        self._vel: Vector3 = (0.0, 0.0, 0.0)  # sent last, after the limits
+        self._measured = ZERO
+        self._pose: Any = (0.0, 0.0, 0.0)
+        self._last_write = time.perf_counter()
+        self._stalled = False
+        self._kick_pending = False
+        self._last_kick = -math.inf
+        self._kicks = 0
+
+    # --- bookkeeping -------------------------------------------------------------------------
+
+    def _count(self, key: str, n: int = 1) -> None:
+        with self._lock:
+            self.counters[key] += n
+
+    def _degrade(self) -> None:
+        """Health DEGRADED for the next ``degraded_hold_s``."""
+        with self._lock:
+            self._degraded_until = time.perf_counter() + self.degraded_hold_s
+
+    def _error(self, text: str, *, degrade: bool = True) -> None:
+        """Log an error (kept until the next activation), DEGRADED unless ``degrade`` is false."""
+        with self._lock:
+            self._errors[text] = None
+            if degrade:
+                self._degrade()
+
+    def _latch_dead(self, reason: str) -> bool:
+        """Latch DEAD, drop the target and a pending kick, log ``reason``; the first time also
+        count ``dead``, zero the wheels and return True (the caller then makes the device safe)."""
+        first = not self._dead
+        self._dead = True
+        self._target = ZERO
+        self._kick_pending = False
+        self._error(reason)
+        if first:
+            self._count("dead")
+            self._zero_now()
+        return first
+
+    def _rearm(self) -> None:
+        """Start of ``on_activate``: refuse while e-stopped; clear DEAD, health, errors, motion."""
+        if self._estop:
+            raise LifecycleError("e-stop is latched: clear_estop() before activate()")
+        with self._lock:
+            self._dead = False
+            self._degraded_until = 0.0
+            self._errors.clear()
+            self._reset_motion()
+
+    @property
+    def health(self) -> Health:
+        if self._dead:
+            return Health.DEAD
+        if time.perf_counter() < self._degraded_until:
+            return Health.DEGRADED
+        return Health.OK
+
+    @property
+    def _stopped(self) -> bool:
+        return self._estop or self._dead
+
+    # --- the cycle ---------------------------------------------------------------------------
+
+    def command(self, velocity: BodyVelocity, *, kick: bool = False) -> None:
+        if not isinstance(velocity, BodyVelocity) or not velocity.is_finite():
+            self._count("rejected_commands")
+            raise ValueError(f"non-finite velocity command {velocity!r}")
+        if self._stopped:
+            self._target = ZERO
+            return
+        self._target = velocity
+        if kick:
+            self._kick_pending = True
+
+    def _limited_velocity(self, now: float, stopped: bool) -> Vector3:
+        """This cycle's velocity: zero if ``stopped``, else the target under the config's
+        ``limits`` over the time since the last write (at most ``watchdog_s``)."""
+        if stopped:
+            return (0.0, 0.0, 0.0)
+        dt = min(max(now - self._last_write, 0.0), self.config.watchdog_s)
+        return limit_velocity(self._vel, self._target, self.config.limits, dt)
+
+    def _kick_due(self, now: float, stopped: bool, min_interval: float) -> bool:
+        """Take the pending kick: True if it fires now (not ``stopped``, ``min_interval`` [s]
+        since the last one)."""
+        due = self._kick_pending and not stopped and now - self._last_kick >= min_interval
+        if due:
+            self._last_kick = now
+        self._kick_pending = False
+        return due
+
+    def _mark_written(self) -> None:
+        """End of ``write``: the watchdog's clock restarts."""
+        self._stalled = False
+        self._last_write = time.perf_counter()
+
+    def _write_overdue(self, now: float) -> bool:
+        """True while no write came for ``watchdog_s``; the first time per stall :meth:`_on_stall`."""
+        if now - self._last_write <= self.config.watchdog_s:
+            return False
+        if not self._stalled:
+            self._stalled = True
+            self._on_stall()
+        return True
+
+    def _on_stall(self) -> None:
+        """A stall began: count ``watchdog_trips`` and log :attr:`stall_error`."""
+        self._count("watchdog_trips")
+        self._error(self.stall_error)
+
+    @abstractmethod
+    def _zero_now(self) -> None:
+        """Send zero velocity now (any thread) and set the last sent velocity to zero."""
+
+    # --- commands from any thread ------------------------------------------------------------
+
+    def stop(self) -> None:
+        self._target = ZERO
+        self._kick_pending = False
+        self._zero_now()
+
+    def estop(self, reason: str = "estop") -> None:
+        self._estop = True
+        self._target = ZERO
+        self._kick_pending = False
+        self._error(f"e-stop: {reason}", degrade=False)
+        self._count("estops")
+        self._estop_now()
+
+    @abstractmethod
+    def _estop_now(self) -> None:
+        """Send the e-stop to the device (repeated as the transport needs); no link: nothing."""
+
+    def clear_estop(self) -> None:
+        if self.lifecycle is LifecycleState.ACTIVE:
+            raise LifecycleError("clear_estop() only while inactive (deactivate first)")
+        self._clear_device_estop()
+        self._estop = False
+        self._estop_confirmed = False
+
+    def _clear_device_estop(self) -> None:
+        """Release the device's e-stop, before the drive's latch is cleared (default: nothing)."""
+
+    def status(self) -> DriveStatus:
+        with self._lock:
+            errors = tuple(self._errors)
+            counters = dict(self.counters)
+            counters["estop_confirmed"] = int(self._estop_confirmed)
+            self._add_counters(counters)
+            kicks = self._kicks
+        speeds, commands = self._wheel_status()
+        x, y, th = self._pose
+        return DriveStatus(
+            health=self.health,
+            estop=self._estop,
+            errors=errors,
+            wheel_speeds=speeds,
+            wheel_commands=commands,
+            odometry=Odometry(x, y, th, self._measured),
+            kicks=kicks,
+            counters=counters,
+        )
+
+    def _add_counters(self, counters: dict[str, int]) -> None:
+        """Add transport counters to a :meth:`status` (called holding ``_lock``)."""
+
+    def _wheel_status(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Measured and commanded wheel speeds for :meth:`status` (default: none)."""
+        return (), ()
 
 
 class Perception(HardwareComponent):

@@ -308,6 +308,10 @@ class Gate(Component, ABC):
     def current(self) -> int:
         """The module selected now."""
 
+    def observe_truth(self, opponent_policy: str | None) -> None:
+        """Ground truth at a trial's start (the other agent's policy), called right after
+        :meth:`begin_trial`. Only the oracle baseline uses it; a learning gate ignores it."""
+
     def state_dict(self) -> dict[str, Any]:
         """JSON-serialisable state for checkpoints."""
         return {}

@@ -102,11 +102,12 @@ class ModularAgent:
 
     # --- the step loop -----------------------------------------------------------------------
 
-    def begin_trial(self, trial: int) -> None:
+    def begin_trial(self, trial: int, opponent: str | None = None) -> None:
         """A trial starts; restart each planner's generator from (seed, trial, module) when the
         planner supports it, so a resumed run acts exactly like an uninterrupted one."""
         self._trial = trial
         self.gate.begin_trial()
+        self.gate.observe_truth(opponent)
         self._window.clear()
         for i, m in enumerate(self.modules):
             self._reseed(m.planner, derive_seed(self.seed, trial, i, 3))

@@ -81,7 +81,7 @@ def run_trial(
     """One trial: reset with the schedule's opponent, act, observe, update at the end."""
     t0 = time.perf_counter()
     state, info = env.reset(seed=derive_seed(seed, trial, 5), options={"opponent_policy": opponent})
-    agent.begin_trial(trial)
+    agent.begin_trial(trial, opponent)
     selected: list[int] = []
     total_reward, steps, added, gate_time, sim_time = 0.0, 0, [], 0.0, 0.0
     outcome = Outcome.NONE
@@ -354,7 +354,7 @@ def evaluate(
         wins = 0
         for t in range(trials):
             state, _info = env.reset(seed=derive_seed(seed, t), options={"opponent_policy": policy})
-            agent.begin_trial(seed + t)
+            agent.begin_trial(seed + t, policy)
             while True:
                 action = agent.act(state, explore=not greedy)
                 nxt, reward, term, trunc, info = env.step(action)
