@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Literal
 
 from modlearn import ComponentConfig
+from modlearn.hardware import DriveLimits
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
@@ -33,13 +34,9 @@ class KinematicsConfig(_Strict):
         return self
 
 
-class LimitsConfig(_Strict):
+class LimitsConfig(DriveLimits):
     """Command limits applied before the inverse kinematics."""
 
-    max_speed: float = Field(1.2, gt=0, description="|(vx, vy)| clamp [m/s]")
-    max_omega: float = Field(3.0, gt=0, description="|omega| clamp [rad/s]")
-    max_accel: float = Field(3.0, gt=0, description="slew limit on (vx, vy) [m/s^2]")
-    max_angular_accel: float = Field(12.0, gt=0, description="slew limit on omega [rad/s^2]")
     max_motor_speed: float = Field(
         60.0, gt=0, description="motor-shaft speed limit [rad/s]; a faster wheel scales all wheels down together"
     )

@@ -14,30 +14,23 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections import Counter, deque
+from collections import deque
 from collections.abc import Callable
 from typing import Any, ClassVar
 
-from modlearn.hardware import (
-    BodyVelocity,
-    Drive,
-    DriveStatus,
-    HardwareError,
-    Health,
-    LifecycleError,
-    LifecycleState,
-    Odometry,
-)
+from modlearn.hardware import BodyVelocity, HardwareError, LifecycleError, LifecycleState, SafeDrive
 
 from modlearn_hw_can.config import CanDriveConfig
-from modlearn_hw_can.kinematics import OmniKinematics, clamp_body, desaturate, slew
+from modlearn_hw_can.kinematics import OmniKinematics, desaturate
 
-DEGRADED_HOLD_S = 2.0  #: health stays DEGRADED this long after a transient problem
 ARM_GRACE_S = 0.15  #: device errors reported this soon after arming may predate the arming
 
 
-class CanDrive(Drive):
+class CanDrive(SafeDrive):
     """Omni-wheel base and kicker over CAN, generic controller or ODrive CAN Simple (kind ``can``).
+
+    The safety behaviour (command checks, latched e-stop and DEAD, limits, watchdog timing,
+    counters, errors, health) is :class:`~modlearn.hardware.SafeDrive`'s; this class adds the bus.
 
     Extra context keyword (tests): ``bus_factory`` -- a zero-argument callable returning a
     ``can.BusABC``, used instead of ``can.Bus(interface, channel, bitrate)``.
@@ -45,6 +38,7 @@ class CanDrive(Drive):
 
     kind: ClassVar[str] = "can"
     Config: ClassVar[type[CanDriveConfig]] = CanDriveConfig
+    stall_error: ClassVar[str] = "control loop stalled: host watchdog sent zero velocity"
 
     def __init__(self, config: CanDriveConfig | None = None, *, bus_factory: Callable[[], Any] | None = None,
                  **context: Any) -> None:  # fmt: skip
@@ -56,15 +50,8 @@ class CanDrive(Drive):
         self.bus: Any = None
         self.codec: Any = None
         self._notifier: Any = None
-        self._lock = threading.Lock()  # counters, errors, health
         self._tx_lock = threading.Lock()
         self._rx: deque = deque(maxlen=self.config.rx_queue)
-        self.counters: Counter[str] = Counter()
-        self._errors: dict[str, None] = {}
-        self._dead = False
-        self._degraded_until = 0.0
-        self._estop = False
-        self._estop_confirmed = False
         self._reopen = threading.Event()
         self._wd_stop = threading.Event()
         self._wd_thread: threading.Thread | None = None
@@ -72,54 +59,22 @@ class CanDrive(Drive):
         self._reset_motion()
 
     def _reset_motion(self) -> None:
+        super()._reset_motion()
         n = self.n_wheels
-        self._target = BodyVelocity()
-        self._vel = (0.0, 0.0, 0.0)  # commanded after clamp and slew
         self._wheel_cmd = [0.0] * n  # wheel rad/s
         self._motor_fb = [0.0] * n
         self._pose = [0.0, 0.0, 0.0]
-        self._measured = BodyVelocity()
         self._last_read: float | None = None
-        self._last_write = time.perf_counter()
-        self._stalled = False
-        self._kick_pending = False
-        self._last_kick = -math.inf
         self._kick_seq = 0
-        self._kicks = 0
         self._device_kick_count: int | None = None
         self._hb_seen: dict[int, float] = {}
         self._hb_counter = 0
         self._armed_at = 0.0
 
-    # --- bookkeeping -------------------------------------------------------------------------
-
-    def _count(self, key: str, n: int = 1) -> None:
-        with self._lock:
-            self.counters[key] += n
-
-    def _error(self, text: str, *, degrade: bool = True) -> None:
-        with self._lock:
-            self._errors[text] = None
-            if degrade:
-                self._degraded_until = time.perf_counter() + DEGRADED_HOLD_S
-
     def _die(self, reason: str) -> None:
-        """Stop the wheels and latch DEAD (no automatic re-arm: deactivate + activate)."""
-        first = not self._dead
-        self._dead = True
-        self._error(reason)
-        if first:
-            self._count("dead")
-            self._zero_now()
+        """Stop the wheels, disarm and latch DEAD (no automatic re-arm: deactivate + activate)."""
+        if self._latch_dead(reason):
             self._send(self.codec.arm(False))
-
-    @property
-    def health(self) -> Health:
-        if self._dead:
-            return Health.DEAD
-        if time.perf_counter() < self._degraded_until:
-            return Health.DEGRADED
-        return Health.OK
 
     # --- bus -----------------------------------------------------------------------------------
 
@@ -212,8 +167,7 @@ class CanDrive(Drive):
             return
         if len(self._rx) == self._rx.maxlen:
             self._count("rx_overflow")
-            with self._lock:
-                self._degraded_until = time.perf_counter() + DEGRADED_HOLD_S
+            self._degrade()
         self._rx.append((time.perf_counter(), frame))
 
     def _on_bus_error(self, exc: Exception) -> None:
@@ -236,12 +190,7 @@ class CanDrive(Drive):
         self._wd_thread.start()
 
     def on_activate(self) -> None:
-        if self._estop:
-            raise LifecycleError("e-stop is latched: clear_estop() before activate()")
-        self._dead = False
-        self._degraded_until = 0.0
-        self._errors.clear()
-        self._reset_motion()
+        self._rearm()
         self._rx.clear()
         start = time.perf_counter()
         while True:  # every node must be alive before the wheels are armed
@@ -257,8 +206,7 @@ class CanDrive(Drive):
         self._armed_at = self._last_write = time.perf_counter()
 
     def on_deactivate(self) -> None:
-        self._target = BodyVelocity()
-        self._zero_now()
+        self.stop()
         self._send(self.codec.arm(False))
 
     def on_cleanup(self) -> None:
@@ -343,31 +291,13 @@ class CanDrive(Drive):
             self._count("rx_thread_restarts")
             self._reopen.set()
 
-    def command(self, velocity: BodyVelocity, *, kick: bool = False) -> None:
-        if not isinstance(velocity, BodyVelocity) or not velocity.is_finite():
-            self._count("rejected_commands")
-            raise ValueError(f"non-finite velocity command {velocity!r}")
-        if self._estop or self._dead:
-            self._target = BodyVelocity()
-            return
-        self._target = velocity
-        if kick:
-            self._kick_pending = True
-
     def write(self, now: float | None = None) -> None:
         self._require_active("write")
         now = time.perf_counter() if now is None else now
-        lim = self.config.limits
-        dt = min(max(now - self._last_write, 0.0), self.config.watchdog_s)
-        self._stalled = False
-        stopped = self._estop or self._dead
-        t = (0.0, 0.0, 0.0) if stopped else clamp_body(*self._target.as_tuple(), lim.max_speed, lim.max_omega)
-        if stopped:
-            vel = t
-        else:
-            vel = slew(self._vel, t, lim.max_accel * dt, lim.max_angular_accel * dt)
+        stopped = self._stopped
+        vel = self._limited_velocity(now, stopped)
         wheels = self.kin.wheel_speeds(*vel)
-        motor, k = desaturate(self.kin.to_motor(wheels), lim.max_motor_speed)
+        motor, k = desaturate(self.kin.to_motor(wheels), self.config.limits.max_motor_speed)
         if k < 1.0:
             self._count("desaturated")
             vel = (vel[0] * k, vel[1] * k, vel[2] * k)
@@ -376,15 +306,13 @@ class CanDrive(Drive):
         msgs = self.codec.wheels(list(motor))
         self._hb_counter += 1
         msgs += self.codec.host_heartbeat(self._hb_counter, not stopped)
-        if self._kick_pending and not stopped and now - self._last_kick >= self.config.kicker.min_interval_s:
+        if self._kick_due(now, stopped, self.config.kicker.min_interval_s):
             self._kick_seq += 1
             msgs.append(self.codec.kick(self._kick_seq))
-            self._last_kick = now
             if self.config.profile != "generic" or self.config.kicker.message != "kick":
                 self._kicks += 1  # no kick feedback from a relay: count what was sent
-        self._kick_pending = False
         self._send(msgs)
-        self._last_write = time.perf_counter()
+        self._mark_written()
 
     def _zero_now(self) -> None:
         self._vel = (0.0, 0.0, 0.0)
@@ -394,60 +322,26 @@ class CanDrive(Drive):
 
     def _watchdog(self) -> None:
         """Host watchdog: zero velocity while the control loop does not write."""
-        limit = self.config.watchdog_s
-        while not self._wd_stop.wait(limit / 4):
-            if self.lifecycle is not LifecycleState.ACTIVE:
-                continue
-            if time.perf_counter() - self._last_write > limit:
-                if not self._stalled:
-                    self._stalled = True
-                    self._count("watchdog_trips")
-                    self._error("control loop stalled: host watchdog sent zero velocity")
+        while not self._wd_stop.wait(self.config.watchdog_s / 4):
+            if self.lifecycle is LifecycleState.ACTIVE and self._write_overdue(time.perf_counter()):
                 self._zero_now()
 
     # --- commands from any thread ------------------------------------------------------------
 
-    def stop(self) -> None:
-        self._target = BodyVelocity()
-        self._kick_pending = False
-        self._zero_now()
-
-    def estop(self, reason: str = "estop") -> None:
-        self._estop = True
-        self._target = BodyVelocity()
-        self._kick_pending = False
-        self._error(f"e-stop: {reason}", degrade=False)
-        self._count("estops")
+    def _estop_now(self) -> None:
         if self.codec is None or self.bus is None:
             return
         for _ in range(self.config.estop_repeats):
             self._send(self.codec.estop(), deadline_s=0.05)
         self._zero_now()
 
-    def clear_estop(self) -> None:
-        if self.lifecycle is LifecycleState.ACTIVE:
-            raise LifecycleError("clear_estop() only while inactive (deactivate first)")
+    def _clear_device_estop(self) -> None:
         if self.codec is not None:
             self._send(self.codec.clear_errors(), deadline_s=0.05)
-        self._estop = False
-        self._estop_confirmed = False
 
-    def status(self) -> DriveStatus:
-        with self._lock:
-            errors = tuple(self._errors)
-            counters = dict(self.counters)
-        counters["estop_confirmed"] = int(self._estop_confirmed)
-        x, y, th = self._pose
-        return DriveStatus(
-            health=self.health,
-            estop=self._estop,
-            errors=errors,
-            wheel_speeds=tuple(float(v) for v in self.kin.from_motor(self._motor_fb)),
-            wheel_commands=tuple(float(v) for v in self._wheel_cmd),
-            odometry=Odometry(x, y, th, self._measured),
-            kicks=self._kicks,
-            counters=counters,
-        )
+    def _wheel_status(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        measured = tuple(float(v) for v in self.kin.from_motor(self._motor_fb))
+        return measured, tuple(float(v) for v in self._wheel_cmd)
 
     def make_emulator(self) -> Any:
         from modlearn_hw_can.emulator import MotorControllerEmulator

@@ -9,11 +9,12 @@ its surface speed is ``-sin(theta_i) vx + cos(theta_i) vy + L omega``, so the wh
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
+from modlearn.hardware import clamp_body, slew
 
 from modlearn_hw_can.config import KinematicsConfig
+
+__all__ = ["OmniKinematics", "desaturate", "clamp_body", "slew"]
 
 
 class OmniKinematics:
@@ -52,25 +53,3 @@ def desaturate(speeds: np.ndarray, limit: float) -> tuple[np.ndarray, float]:
         return speeds, 1.0
     k = limit / peak
     return speeds * k, k
-
-
-def clamp_body(vx: float, vy: float, omega: float, max_speed: float, max_omega: float) -> tuple[float, float, float]:
-    """Clamp the translation's magnitude (keeping its direction) and the rotation."""
-    s = math.hypot(vx, vy)
-    if s > max_speed:
-        vx, vy = vx * max_speed / s, vy * max_speed / s
-    return vx, vy, min(max(omega, -max_omega), max_omega)
-
-
-def slew(current: tuple[float, float, float], target: tuple[float, float, float], dv: float,
-         dw: float) -> tuple[float, float, float]:  # fmt: skip
-    """Move ``current`` toward ``target`` by at most ``dv`` (translation, as a vector) and ``dw``."""
-    ex, ey = target[0] - current[0], target[1] - current[1]
-    e = math.hypot(ex, ey)
-    if e <= dv:
-        vx, vy = target[0], target[1]
-    else:
-        vx, vy = current[0] + ex * dv / e, current[1] + ey * dv / e
-    ew = target[2] - current[2]
-    w = target[2] if abs(ew) <= dw else current[2] + math.copysign(dw, ew)
-    return vx, vy, w

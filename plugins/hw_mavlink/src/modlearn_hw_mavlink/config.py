@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Literal
 
 from modlearn import ComponentConfig
+from modlearn.hardware import DriveLimits
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 Firmware = Literal["ardupilot_rover", "px4"]
@@ -18,13 +19,8 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class LimitsConfig(_Strict):
+class LimitsConfig(DriveLimits):
     """Command limits applied in ``write()`` before a motion message is encoded."""
-
-    max_speed: float = Field(1.2, gt=0, description="|(vx, vy)| clamp [m/s]")
-    max_omega: float = Field(3.0, gt=0, description="|omega| clamp [rad/s]")
-    max_accel: float = Field(3.0, gt=0, description="slew limit on (vx, vy) [m/s^2]")
-    max_angular_accel: float = Field(12.0, gt=0, description="slew limit on omega [rad/s^2]")
 
 
 class RcOverrideConfig(_Strict):

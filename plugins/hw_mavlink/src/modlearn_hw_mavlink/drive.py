@@ -18,27 +18,17 @@ import math
 import select
 import threading
 import time
-from collections import Counter, deque
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from modlearn.hardware import (
-    BodyVelocity,
-    Drive,
-    DriveStatus,
-    HardwareError,
-    Health,
-    LifecycleError,
-    LifecycleState,
-    Odometry,
-)
+from modlearn.hardware import BodyVelocity, HardwareError, Health, LifecycleError, LifecycleState, SafeDrive
 
 from modlearn_hw_mavlink import protocol as p
 from modlearn_hw_mavlink.config import MavlinkDriveConfig
 from modlearn_hw_mavlink.modes import Mode, drive_mode, hold_mode, mode_name
 
-DEGRADED_HOLD_S = 2.0  #: health stays DEGRADED this long after a transient problem
 ESTOP_RESEND_S = 0.2  #: the e-stop is re-sent this often until the vehicle shows it disarmed
 TELEMETRY_STALE_S = 0.5  #: velocity telemetry older than this is not used for the measured velocity
 RX_BATCH = 256  #: datagrams handled per I/O-loop pass before the periodic checks run
@@ -75,27 +65,12 @@ class _Pending:
     on_done: Callable[[int | None], None] | None = None
 
 
-def clamp_body(vx: float, vy: float, w: float, max_speed: float, max_omega: float) -> tuple[float, float, float]:
-    s = math.hypot(vx, vy)
-    if s > max_speed:
-        vx, vy = vx * max_speed / s, vy * max_speed / s
-    return vx, vy, max(-max_omega, min(max_omega, w))
-
-
-def slew(cur: tuple[float, float, float], tgt: tuple[float, float, float], dv: float, dw: float) -> tuple[float, float, float]:
-    ex, ey = tgt[0] - cur[0], tgt[1] - cur[1]
-    e = math.hypot(ex, ey)
-    if e > dv:
-        vx, vy = cur[0] + ex * dv / e, cur[1] + ey * dv / e
-    else:
-        vx, vy = tgt[0], tgt[1]
-    ew = tgt[2] - cur[2]
-    w = tgt[2] if abs(ew) <= dw else cur[2] + math.copysign(dw, ew)
-    return vx, vy, w
-
-
-class MavlinkDrive(Drive):
+class MavlinkDrive(SafeDrive):
     """Omni base and kicker behind a MAVLink autopilot (kind ``mavlink``).
+
+    The safety behaviour (command checks, latched e-stop and DEAD, limits, watchdog timing,
+    counters, errors, health) is :class:`~modlearn.hardware.SafeDrive`'s; this class adds the
+    link, the vehicle's modes and arming, and the vehicle's own health (battery, system status).
 
     Extra context keyword (tests): ``connection_factory`` -- a zero-argument callable returning
     a pymavlink connection, used instead of :func:`~modlearn_hw_mavlink.protocol.open_connection`.
@@ -103,6 +78,7 @@ class MavlinkDrive(Drive):
 
     kind: ClassVar[str] = "mavlink"
     Config: ClassVar[type[MavlinkDriveConfig]] = MavlinkDriveConfig
+    stall_error: ClassVar[str] = "control loop stalled: zero setpoint sent"
 
     def __init__(self, config: MavlinkDriveConfig | None = None, *,
                  connection_factory: Callable[[], Any] | None = None, **context: Any) -> None:  # fmt: skip
@@ -113,19 +89,12 @@ class MavlinkDrive(Drive):
         self._factory = connection_factory
         self.conn: Any = None
         self._reader: p.FrameReader | None = None
-        self._lock = threading.RLock()
         self._tx_lock = threading.Lock()
         self._changed = threading.Condition(self._lock)
         self._io_stop = threading.Event()
         self._io_thread: threading.Thread | None = None
-        self.counters: Counter[str] = Counter()
-        self._errors: dict[str, None] = {}
         self._pending: dict[int, deque[_Pending]] = {}
         self._boot = time.perf_counter()
-        self._estop = False
-        self._estop_confirmed = False
-        self._dead = False
-        self._degraded_until = 0.0
         self._texts: deque[tuple[int, str]] = deque(maxlen=20)
         self._reset_vehicle()
         self._reset_motion()
@@ -143,39 +112,22 @@ class MavlinkDrive(Drive):
         self._battery: tuple[float | None, float | None, int | None] = (None, None, None)
 
     def _reset_motion(self) -> None:
-        self._target = BodyVelocity()
-        self._vel = (0.0, 0.0, 0.0)
-        self._measured = BodyVelocity()
-        self._pose = (0.0, 0.0, 0.0)
+        super()._reset_motion()
         self._origin: tuple[float, float, float] | None = None
-        self._last_write = time.perf_counter()
-        self._stalled = False
         self._last_zero = 0.0
-        self._kick_pending = False
-        self._last_kick = -math.inf
         self._kick_off_at: float | None = None
-        self._kicks = 0
         self._supervise = False
         self._last_estop_tx = 0.0
 
     # --- bookkeeping -------------------------------------------------------------------------
 
-    def _count(self, key: str, n: int = 1) -> None:
-        with self._lock:
-            self.counters[key] += n
-
-    def _error(self, text: str, *, degrade: bool = True) -> None:
-        with self._lock:
-            self._errors[text] = None
-            if degrade:
-                self._degraded_until = time.perf_counter() + DEGRADED_HOLD_S
-
     @property
     def health(self) -> Health:
-        if self._dead:
-            return Health.DEAD
-        if time.perf_counter() < self._degraded_until:
-            return Health.DEGRADED
+        """:class:`~modlearn.hardware.SafeDrive`'s health, DEGRADED also on a low battery or a
+        critical vehicle."""
+        health = super().health
+        if health is not Health.OK:
+            return health
         v = self._battery[0]
         if self.config.battery_min_v > 0 and v is not None and v < self.config.battery_min_v:
             return Health.DEGRADED
@@ -463,29 +415,21 @@ class MavlinkDrive(Drive):
         if not self._dead and (self._hb_last is None or now - self._hb_last > cfg.heartbeat_timeout_s):
             self._die(f"lost the vehicle's heartbeat (none for {cfg.heartbeat_timeout_s} s)", action=cfg.on_heartbeat_loss)
         # host watchdog
-        if now - self._last_write > cfg.watchdog_s:
-            if not self._stalled:
-                self._stalled = True
-                self._count("watchdog_trips")
-                self._error("control loop stalled: zero setpoint sent")
-                if cfg.on_stall != "zero":
-                    self._die("control loop stalled", action=cfg.on_stall)
+        if self._write_overdue(now):
             if now - self._last_zero >= cfg.watchdog_s / 2:
                 self._zero_now()
         elif self._dead and now - self._last_zero >= cfg.watchdog_s / 2 and now - self._last_write > 0.05:
             self._zero_now()
 
+    def _on_stall(self) -> None:
+        super()._on_stall()
+        if self.config.on_stall != "zero":
+            self._die("control loop stalled", action=self.config.on_stall)
+
     def _die(self, reason: str, *, action: str) -> None:
         """Zero setpoint, then ``action`` (hold / disarm, without waiting); latch DEAD."""
-        first = not self._dead
-        self._dead = True
-        self._target = BodyVelocity()
-        self._kick_pending = False
-        self._error(reason)
-        if not first:
+        if not self._latch_dead(reason):
             return
-        self._count("dead")
-        self._zero_now()
         if action in ("hold", "hold_disarm"):
             m = self.hold
             self.command_async(p.CMD_DO_SET_MODE, p.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, m.param2, m.param3,
@@ -521,13 +465,7 @@ class MavlinkDrive(Drive):
 
     def on_activate(self) -> None:
         cfg = self.config
-        if self._estop:
-            raise LifecycleError("e-stop is latched: clear_estop() before activate()")
-        with self._lock:
-            self._dead = False
-            self._degraded_until = 0.0
-            self._errors.clear()
-            self._reset_motion()
+        self._rearm()
         start = time.perf_counter()
         self._wait_vehicle(lambda: self._hb_last is not None and self._hb_last >= start - cfg.heartbeat_timeout_s,
                            f"a HEARTBEAT from system {cfg.target_system}", cfg.startup_timeout_s)  # fmt: skip
@@ -558,9 +496,7 @@ class MavlinkDrive(Drive):
     def on_deactivate(self) -> None:
         cfg = self.config
         self._supervise = False
-        self._target = BodyVelocity()
-        self._kick_pending = False
-        self._zero_now()
+        self.stop()
         steps: list[tuple[str, Callable[[], None]]] = []
         if cfg.hold_on_deactivate:
             steps.append(("hold", lambda: self.set_mode(self.hold)))
@@ -626,37 +562,16 @@ class MavlinkDrive(Drive):
         else:
             self._measured = BodyVelocity()
 
-    def command(self, velocity: BodyVelocity, *, kick: bool = False) -> None:
-        if not isinstance(velocity, BodyVelocity) or not velocity.is_finite():
-            self._count("rejected_commands")
-            raise ValueError(f"non-finite velocity command {velocity!r}")
-        if self._estop or self._dead:
-            self._target = BodyVelocity()
-            return
-        self._target = velocity
-        if kick:
-            self._kick_pending = True
-
     def write(self, now: float | None = None) -> None:
         self._require_active("write")
         now = time.perf_counter() if now is None else now
-        lim = self.config.limits
-        dt = min(max(now - self._last_write, 0.0), self.config.watchdog_s)
-        stopped = self._estop or self._dead
-        if stopped:
-            vel = (0.0, 0.0, 0.0)
-        else:
-            t = clamp_body(*self._target.as_tuple(), lim.max_speed, lim.max_omega)
-            vel = slew(self._vel, t, lim.max_accel * dt, lim.max_angular_accel * dt)
-        self._vel = vel
+        stopped = self._stopped
+        self._vel = vel = self._limited_velocity(now, stopped)
         self._send_motion(*vel)
-        if self._kick_pending and not stopped and now - self._last_kick >= self.config.kicker.min_interval_s:
-            self._last_kick = now
+        if self._kick_due(now, stopped, self.config.kicker.min_interval_s):
             self._kicker(True)
             self._kick_off_at = time.perf_counter() + self.config.kicker.pulse_s
-        self._kick_pending = False
-        self._stalled = False
-        self._last_write = time.perf_counter()
+        self._mark_written()
 
     def _kicker(self, on: bool) -> None:
         k = self.config.kicker
@@ -681,11 +596,6 @@ class MavlinkDrive(Drive):
 
     # --- commands from any thread ------------------------------------------------------------
 
-    def stop(self) -> None:
-        self._target = BodyVelocity()
-        self._kick_pending = False
-        self._zero_now()
-
     def _send_estop(self) -> None:
         self._last_estop_tx = time.perf_counter()
         self._zero_now()
@@ -694,22 +604,14 @@ class MavlinkDrive(Drive):
                  p.CMD_COMPONENT_ARM_DISARM, 0, *prm)  # fmt: skip
 
     def estop(self, reason: str = "estop") -> None:
-        self._estop = True
-        self._estop_confirmed = False
-        self._target = BodyVelocity()
-        self._kick_pending = False
-        self._error(f"e-stop: {reason}", degrade=False)
-        self._count("estops")
+        self._estop_confirmed = False  # until the vehicle shows it disarmed
+        super().estop(reason)
+
+    def _estop_now(self) -> None:
         if self.conn is None:
             return
         for _ in range(self.config.estop_repeats):
             self._send_estop()
-
-    def clear_estop(self) -> None:
-        if self.lifecycle is LifecycleState.ACTIVE:
-            raise LifecycleError("clear_estop() only while inactive (deactivate first)")
-        self._estop = False
-        self._estop_confirmed = False
 
     def telemetry(self) -> Telemetry:
         """The vehicle's last reported state (attitude, local position and velocity, battery,
@@ -734,30 +636,14 @@ class MavlinkDrive(Drive):
                 status_texts=tuple(self._texts),
             )
 
-    def status(self) -> DriveStatus:
-        with self._lock:
-            errors = tuple(self._errors)
-            counters = dict(self.counters)
-            v, _, pct = self._battery
-            counters["estop_confirmed"] = int(self._estop_confirmed)
-            counters["vehicle_heartbeats"] = self._hb_count
-            counters["vehicle_armed"] = int(self._armed)
-            if v is not None:
-                counters["battery_mv"] = int(round(v * 1000))
-            if pct is not None:
-                counters["battery_pct"] = pct
-            kicks = self._kicks
-        x, y, th = self._pose
-        return DriveStatus(
-            health=self.health,
-            estop=self._estop,
-            errors=errors,
-            wheel_speeds=(),
-            wheel_commands=(),
-            odometry=Odometry(x, y, th, self._measured),
-            kicks=kicks,
-            counters=counters,
-        )
+    def _add_counters(self, counters: dict[str, int]) -> None:
+        v, _, pct = self._battery
+        counters["vehicle_heartbeats"] = self._hb_count
+        counters["vehicle_armed"] = int(self._armed)
+        if v is not None:
+            counters["battery_mv"] = int(round(v * 1000))
+        if pct is not None:
+            counters["battery_pct"] = pct
 
     def make_emulator(self) -> Any:
         from modlearn_hw_mavlink.vehicle import FakeVehicle
