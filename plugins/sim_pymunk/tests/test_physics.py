@@ -93,7 +93,8 @@ def test_each_outcome_code() -> None:
     assert run_to_end(env, ScriptedPasser("left").act, policy="block_right")[0] is Outcome.SUCCESS_LEFT
     assert run_to_end(env, ScriptedPasser("right").act, policy="block_left")[0] is Outcome.SUCCESS_RIGHT
     assert run_to_end(env, ScriptedPasser("left").act, policy="block_left")[0] is Outcome.INTERCEPTED
-    side = far_ball_env(passer_start=(2.0, 1.0, 0.0), ball_start=(2.33, 1.0))  # kicked at the right wall
+    side = far_ball_env(passer_start=(2.0, 1.0, 0.0), ball_start=(2.33, 1.0),  # kicked at the right wall
+                        opponent_start=(0.5, 4.5, 0.0))  # fmt: skip
     assert run_to_end(side, lambda e: STOP)[0] is Outcome.OUT_OF_BOUNDS
     weak = far_ball_env(passer_start=(2.0, 1.0, math.pi / 2), ball_start=(2.0, 1.33), kick_speed=0.5)
     assert run_to_end(weak, lambda e: STOP)[0] is Outcome.BALL_STOPPED
