@@ -18,6 +18,7 @@ from modlearn.interfaces import (
     Planner,
     PlanningModel,
     Predictor,
+    transition_batch,
 )
 from modlearn.plugins import get_plugins, get_registry
 from modlearn.registry import Registry, RegistryError
@@ -52,6 +53,7 @@ __all__ = [
     "Planner",
     "PlanningModel",
     "Predictor",
+    "transition_batch",
     "Registry",
     "RegistryError",
     "get_plugins",

@@ -30,6 +30,7 @@ __all__ = [
     "Outcome",
     "Environment",
     "PlanningModel",
+    "transition_batch",
     "Predictor",
     "Planner",
     "GateInput",
@@ -163,6 +164,29 @@ class PlanningModel:
         sums = np.add.reduceat(self.prob, self.indptr[:-1]) if k else np.zeros(0)
         if not np.allclose(sums, 1.0, atol=1e-6):
             raise ValueError("PlanningModel: a row's probabilities do not sum to 1")
+
+
+def transition_batch(
+    owner: str, n_states: int, n_actions: int, state: Any, action: Any, next_state: Any, reward: Any, terminal: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The arguments of :meth:`Predictor.update` as flat arrays (int64, int64, int64, float64,
+    bool), checked: equal lengths, states and actions in range, finite rewards. ``owner`` names
+    the caller in the ``ValueError``."""
+    s = np.asarray(state, np.int64).ravel()
+    a = np.asarray(action, np.int64).ravel()
+    s2 = np.asarray(next_state, np.int64).ravel()
+    r = np.asarray(reward, np.float64).ravel()
+    t = np.asarray(terminal, bool).ravel()
+    if not (len(a) == len(s2) == len(r) == len(t) == len(s)):
+        raise ValueError(f"{owner}: state, action, next_state, reward, terminal differ in length")
+    if len(s):
+        if s.min() < 0 or s.max() >= n_states or s2.min() < 0 or s2.max() >= n_states:
+            raise ValueError(f"{owner}: a state is outside range({n_states})")
+        if a.min() < 0 or a.max() >= n_actions:
+            raise ValueError(f"{owner}: an action is outside range({n_actions})")
+        if not np.all(np.isfinite(r)):
+            raise ValueError(f"{owner}: rewards must be finite")
+    return s, a, s2, r, t
 
 
 class Predictor(Component, ABC):

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from modlearn import ComponentConfig, PlanningModel, Predictor
+from modlearn import ComponentConfig, PlanningModel, Predictor, transition_batch
 from pydantic import Field
 
 #: First 8 bytes of a saved model.
@@ -158,23 +158,10 @@ class CountsPredictor(Predictor):
     # --- experience ---------------------------------------------------------------------------
 
     def update(self, state, action, next_state, reward, terminal) -> None:
-        s = np.asarray(state, np.int64).ravel()
-        a = np.asarray(action, np.int64).ravel()
-        s2 = np.asarray(next_state, np.int64).ravel()
-        r = np.asarray(reward, np.float64).ravel()
-        t = np.asarray(terminal, bool).ravel()
-        n = len(s)
-        if not (len(a) == len(s2) == len(r) == len(t) == n):
-            raise ValueError("CountsPredictor.update: state, action, next_state, reward, terminal differ in length")
-        if n == 0:
+        s, a, s2, r, t = transition_batch("CountsPredictor.update", self.n_states, self.n_actions, state, action, next_state,
+                                          reward, terminal)  # fmt: skip
+        if len(s) == 0:
             return
-        S, A = self.n_states, self.n_actions
-        if s.min() < 0 or s.max() >= S or s2.min() < 0 or s2.max() >= S:
-            raise ValueError(f"CountsPredictor.update: a state is outside range({S})")
-        if a.min() < 0 or a.max() >= A:
-            raise ValueError(f"CountsPredictor.update: an action is outside range({A})")
-        if not np.all(np.isfinite(r)):
-            raise ValueError("CountsPredictor.update: rewards must be finite")
         self._log.append(s=s, a=a, s2=s2, r=r, term=t)
         self._add_to_tables(s, a, s2, r, t)
 

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from modlearn import ComponentConfig, PlanningModel, Predictor
+from modlearn import ComponentConfig, PlanningModel, Predictor, transition_batch
 from pydantic import Field, field_validator
 
 #: The ``format`` field of a checkpoint's meta.json.
@@ -167,23 +167,10 @@ class NeuralPredictor(Predictor):
     # --- experience and training --------------------------------------------------------------
 
     def update(self, state, action, next_state, reward, terminal) -> None:
-        s = np.asarray(state, np.int64).ravel()
-        a = np.asarray(action, np.int64).ravel()
-        s2 = np.asarray(next_state, np.int64).ravel()
-        r = np.asarray(reward, np.float64).ravel()
-        t = np.asarray(terminal, bool).ravel()
-        n = len(s)
-        if not (len(a) == len(s2) == len(r) == len(t) == n):
-            raise ValueError("NeuralPredictor.update: state, action, next_state, reward, terminal differ in length")
-        if n == 0:
+        s, a, s2, r, t = transition_batch("NeuralPredictor.update", self.n_states, self.n_actions, state, action, next_state,
+                                          reward, terminal)  # fmt: skip
+        if len(s) == 0:
             return
-        S, A = self.n_states, self.n_actions
-        if s.min() < 0 or s.max() >= S or s2.min() < 0 or s2.max() >= S:
-            raise ValueError(f"NeuralPredictor.update: a state is outside range({S})")
-        if a.min() < 0 or a.max() >= A:
-            raise ValueError(f"NeuralPredictor.update: an action is outside range({A})")
-        if not np.all(np.isfinite(r)):
-            raise ValueError("NeuralPredictor.update: rewards must be finite")
         self._append(s, a, s2, r, t)
         self._updates += 1
         if self._updates % self.config.train_every == 0:
