@@ -6,6 +6,7 @@ import json
 import os
 import shutil
 import signal
+import sys
 import threading
 import time
 from collections import deque
@@ -290,7 +291,16 @@ def train(
             raise ValueError(f"{run_dir} already holds a run; use --resume to continue it")
         _atomic_write_text(run_dir / CONFIG, yaml.safe_dump(config_to_data(cfg), sort_keys=False))
     run = Run(run_dir, cfg, plugins)
-    plugins.call_each("modlearn_run_started", run_dir=str(run_dir), config=config_to_data(cfg))
+    hook_failed: set[str] = set()
+
+    def run_hook(name: str, **kwargs: Any) -> None:
+        """Call a run-lifecycle hook; a plugin that raises is reported once, and the run goes on."""
+        for plugin, error in plugins.call_each(name, **kwargs):
+            if plugin not in hook_failed:
+                hook_failed.add(plugin)
+                print(f"modlearn: plugin '{plugin}' raised in {name}: {error} (the run goes on)", file=sys.stderr)
+
+    run_hook("modlearn_run_started", run_dir=str(run_dir), config=config_to_data(cfg))
     recent: deque = deque(maxlen=50)
     for r in read_metrics(run_dir)[-50:]:
         recent.append(r["success"])
@@ -310,7 +320,7 @@ def train(
                 metrics.flush()
                 done = trial + 1
                 recent.append(rec["success"])
-                plugins.call_each("modlearn_trial_finished", run_dir=str(run_dir), record=rec)
+                run_hook("modlearn_trial_finished", run_dir=str(run_dir), record=rec)
                 if on_trial is not None:
                     on_trial(rec, recent)
                 if done % every == 0 or interrupt.requested:
@@ -331,7 +341,7 @@ def train(
     finally:
         env.close()
         summary = {"status": status, "trials_done": done, "modules": agent.n_modules}
-        plugins.call_each("modlearn_run_finished", run_dir=str(run_dir), summary=summary)
+        run_hook("modlearn_run_finished", run_dir=str(run_dir), summary=summary)
     return run
 
 
