@@ -306,8 +306,13 @@ def validate_config(
     source: str = "<config>",
     root: yaml.Node | None = None,
 ) -> BaseModel:
-    """Validate a config mapping; raise :class:`ConfigError` with every problem listed."""
-    model = experiment_model(registry)
+    """Validate an experiment config mapping; raise :class:`ConfigError` with every problem listed."""
+    return validate_model(experiment_model(registry), data, source=source, root=root)
+
+
+def validate_model(model: type[BaseModel], data: Any, *, source: str, root: yaml.Node | None = None) -> BaseModel:
+    """Validate ``data`` against ``model``; a :class:`ConfigError` lists every problem with its
+    line (from ``root``, the YAML node tree), dotted path and what was expected."""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: the top level must be a mapping of keys, got {type(data).__name__}")
     try:
@@ -338,6 +343,7 @@ __all__ = [
     "ConfigError",
     "experiment_model",
     "validate_config",
+    "validate_model",
     "load_config",
     "read_yaml",
     "apply_override",

@@ -30,10 +30,10 @@ from typing import Annotated, Any
 
 import numpy as np
 import typer
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
+from pydantic import BaseModel, ConfigDict, Field, create_model
 
 from modlearn.cli import app, fail, out
-from modlearn.config import ConfigError, _format_errors, _slot_union, read_yaml
+from modlearn.config import ConfigError, _slot_union, read_yaml, validate_model
 from modlearn.hardware import Health, Observation, RobotEnvironment, TernaryActions
 from modlearn.learner import ModularAgent
 from modlearn.plugins import Plugins, get_plugins
@@ -75,13 +75,7 @@ def deploy_model(registry: Registry) -> type[BaseModel]:
 
 
 def validate_deploy_config(data: Any, registry: Registry, *, source: str = "<deploy config>", root: Any = None) -> Any:
-    model = deploy_model(registry)
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source}: the top level must be a mapping of keys, got {type(data).__name__}")
-    try:
-        return model.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(_format_errors(exc, model, data, source, root)) from None
+    return validate_model(deploy_model(registry), data, source=source, root=root)
 
 
 def load_deploy_config(path: str | Path, registry: Registry) -> Any:

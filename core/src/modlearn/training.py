@@ -20,6 +20,7 @@ import yaml
 
 from modlearn.config import RANDOM, ConfigError, validate_config
 from modlearn.interfaces import Environment, Outcome
+from modlearn.io import atomic_write
 from modlearn.learner import ModularAgent, derive_seed
 from modlearn.plugins import Plugins, get_plugins
 
@@ -132,12 +133,8 @@ def run_trial(
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    with atomic_write(path) as fh:
+        fh.write(text.encode("utf-8"))
 
 
 @dataclass

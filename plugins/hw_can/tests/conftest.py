@@ -4,8 +4,6 @@ every thread a test started has been joined when it ends."""
 from __future__ import annotations
 
 import itertools
-import threading
-import time
 
 import pytest
 
@@ -18,10 +16,5 @@ def channel() -> str:
 
 
 @pytest.fixture(autouse=True)
-def no_thread_left():
-    before = threading.active_count()
-    yield
-    deadline = time.monotonic() + 2.0
-    while threading.active_count() > before and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert threading.active_count() == before, [t.name for t in threading.enumerate()]
+def no_thread_left(modlearn_no_thread_left):
+    """Every thread a test started must have been joined when it ends (modlearn's test kit)."""

@@ -4,9 +4,6 @@ been joined when it ends."""
 
 from __future__ import annotations
 
-import threading
-import time
-
 import pytest
 from modlearn_hw_mavlink.config import MavlinkDriveConfig, VehicleConfig
 from modlearn_hw_mavlink.drive import MavlinkDrive
@@ -17,13 +14,8 @@ FAST = dict(heartbeat_period_s=0.1, heartbeat_timeout_s=0.4, watchdog_s=0.15, st
 
 
 @pytest.fixture(autouse=True)
-def no_thread_left():
-    before = threading.active_count()
-    yield
-    deadline = time.monotonic() + 2.0
-    while threading.active_count() > before and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert threading.active_count() == before, [t.name for t in threading.enumerate()]
+def no_thread_left(modlearn_no_thread_left):
+    """Every thread a test started must have been joined when it ends (modlearn's test kit)."""
 
 
 class Rig:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -45,3 +47,15 @@ def modlearn_plugins() -> Iterator[PluginSandbox]:
 def modlearn_register(modlearn_plugins: PluginSandbox) -> Callable[..., Plugins]:
     """Shortcut: ``modlearn_register(plugin_obj, name="x")``."""
     return modlearn_plugins.register
+
+
+@pytest.fixture
+def modlearn_no_thread_left() -> Iterator[None]:
+    """Fails the test if a thread it started is still alive 2 s after it ends (for drives,
+    emulators and loops that must shut down cleanly). Use with ``autouse`` in a conftest."""
+    before = threading.active_count()
+    yield
+    deadline = time.monotonic() + 2.0
+    while threading.active_count() > before and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert threading.active_count() == before, [t.name for t in threading.enumerate()]

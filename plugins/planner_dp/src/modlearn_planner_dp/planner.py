@@ -20,14 +20,13 @@ slower on uniformly random successors, where a change reaches every state (see R
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from modlearn import ComponentConfig, Planner, PlanningModel
+from modlearn.io import atomic_write
 from pydantic import Field
 
 _MAGIC = "modlearn-planner-dp"
@@ -263,16 +262,9 @@ class DPPlanner(Planner):
         path = Path(path)
         meta = {"magic": _MAGIC, "version": _VERSION, "n_states": self.n_states, "n_actions": self.n_actions,
                 "gamma": self.gamma, "unknown": self.unknown, "solved": self._solved}  # fmt: skip
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".npz", dir=path.parent or ".")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, meta=np.array(json.dumps(meta)), V=self.V, state_ptr=self._state_ptr,
-                         row_action=self._row_action, qrow=self._qrow, state_visits=self._state_visits)  # fmt: skip
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_write(path) as f:
+            np.savez(f, meta=np.array(json.dumps(meta)), V=self.V, state_ptr=self._state_ptr,
+                     row_action=self._row_action, qrow=self._qrow, state_visits=self._state_visits)  # fmt: skip
 
     def load_state(self, path: Path) -> None:
         path = Path(path)

@@ -17,14 +17,13 @@ trial is a different outcome from reaching s' and going on, and the planner sees
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zlib
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from modlearn import ComponentConfig, PlanningModel, Predictor, transition_batch
+from modlearn.io import atomic_write
 from pydantic import Field
 
 #: First 8 bytes of a saved model.
@@ -358,25 +357,16 @@ class CountsPredictor(Predictor):
         }
         hbytes = json.dumps(header, sort_keys=True).encode()
         pre = MAGIC + np.array([FORMAT_VERSION, len(hbytes)], "<u4").tobytes()
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                crc = zlib.crc32(pre)
-                crc = zlib.crc32(hbytes, crc)
-                f.write(pre)
-                f.write(hbytes)
-                for arr in arrays.values():
-                    b = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<")).tobytes()
-                    crc = zlib.crc32(b, crc)
-                    f.write(b)
-                f.write(np.array([crc], "<u4").tobytes())
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_write(path) as f:
+            crc = zlib.crc32(pre)
+            crc = zlib.crc32(hbytes, crc)
+            f.write(pre)
+            f.write(hbytes)
+            for arr in arrays.values():
+                b = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<")).tobytes()
+                crc = zlib.crc32(b, crc)
+                f.write(b)
+            f.write(np.array([crc], "<u4").tobytes())
 
     @classmethod
     def load(cls, path: Path) -> CountsPredictor:

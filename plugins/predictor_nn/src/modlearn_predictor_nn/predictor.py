@@ -27,14 +27,13 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from modlearn import ComponentConfig, PlanningModel, Predictor, transition_batch
+from modlearn.io import atomic_write
 from pydantic import Field, field_validator
 
 #: The ``format`` field of a checkpoint's meta.json.
@@ -433,20 +432,10 @@ class NeuralPredictor(Predictor):
         }
         buf = io.BytesIO()
         np.savez(buf, **self._log)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                with zipfile.ZipFile(f, "w", zipfile.ZIP_STORED) as z:
-                    z.writestr("meta.json", json.dumps(meta, sort_keys=True))
-                    z.writestr("net.pt", self._trainer.to_bytes())
-                    z.writestr("log.npz", buf.getvalue())
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_write(path) as f, zipfile.ZipFile(f, "w", zipfile.ZIP_STORED) as z:
+            z.writestr("meta.json", json.dumps(meta, sort_keys=True))
+            z.writestr("net.pt", self._trainer.to_bytes())
+            z.writestr("log.npz", buf.getvalue())
 
     @classmethod
     def load(cls, path: Path) -> NeuralPredictor:
