@@ -9,7 +9,8 @@ Measures, in one run:
   hand. Terminal edges and unknown (s, a) go to an extra absorbing state worth 0, which is what
   ``dp`` computes with ``unknown_value=0``;
 * the memory floor of a sweep: reading the arrays the sweep reads once, without the V gather;
-* re-planning after one more 200-transition trial (predictor update, ``planning_model()``, ``plan``);
+* re-planning after one more 200-transition trial: ``replan_ms_*`` is ``plan()`` on the new model,
+  ``replan_total_ms_*`` adds the predictor's ``update()`` and ``planning_model()`` before it;
 * the same on a model recorded from the pymunk simulator with random actions, when that plugin
   is installed.
 
@@ -192,6 +193,9 @@ def replan_case(pred, rng, n_trials: int, label: str, report: dict):
             times.setdefault(f"plan_ms_{tag}", []).append((time.perf_counter() - t) * 1e3)
             times.setdefault(f"backups_{tag}", []).append(p.stats["backups"])
             times.setdefault(f"build_ms_{tag}", []).append(p.stats["build_ms"])
+            if mode == "auto":  # from the end of the trial to the new policy: update + model + plan
+                before = times["update_ms"][-1] + times["planning_model_ms"][-1]
+                times.setdefault(f"total_ms_{tag}", []).append(before + times[f"plan_ms_{tag}"][-1])
     ref = {g: solve_cold(model, g, tol=1e-6)[0] for g in (0.9, 0.99)}
     for (gamma, _mode), p in planners.items():
         err = float(np.max(np.abs(p.V - ref[gamma].V)))
@@ -296,6 +300,8 @@ def main() -> None:
         "sweep_over_floor": round(sweep_ms / floor_ms, 2),
         "replan_ms_gamma09": replan["plan_ms_auto_g09"],
         "replan_ms_gamma099": replan["plan_ms_auto_g099"],
+        "replan_total_ms_gamma09": replan["total_ms_auto_g09"],
+        "replan_total_ms_gamma099": replan["total_ms_auto_g099"],
         "replan_ms_gamma09_tol1e-4": replan["plan_ms_auto_tol1e-4_g09"],
         "replan_ms_gamma099_tol1e-4": replan["plan_ms_auto_tol1e-4_g099"],
         "planning_model_ms_after_trial": replan["planning_model_ms"],

@@ -76,35 +76,35 @@ def build(n_states, n_actions, row_state, indptr, next_state, prob, reward, term
             gdeg[g] = d
             g += 1
     bounds[n_groups] = K
+    # one pass in row order (sequential reads) that writes each row and its edges at its slot in
+    # its group (one sequential write stream per group)
     slot = n_of_deg[:-1].copy()
+    edge_slot = np.zeros(max_deg + 1, np.int64)
+    for d in range(max_deg):
+        edge_slot[d + 1] = edge_slot[d] + d * (n_of_deg[d + 1] - n_of_deg[d])
+    n_live = edge_slot[max_deg] + max_deg * (n_of_deg[max_deg + 1] - n_of_deg[max_deg])
     state_rows = np.empty(K, np.int32)  # grouped index of the k-th row in state order
-    row_of = np.empty(K, np.int64)  # and back
-    for k in range(K):
-        r = slot[deg[k]]
-        state_rows[k] = r
-        row_of[r] = k
-        slot[deg[k]] += 1
     g_rbar = np.empty(K, np.float64)
     g_state = np.empty(K, index.dtype)
     g_eptr = np.empty(K + 1, np.int64)
-    g_eptr[0] = 0
-    for r in range(K):
-        k = row_of[r]
-        g_rbar[r] = rbar_k[k]
-        g_state[r] = row_state[k]
-        g_eptr[r + 1] = g_eptr[r] + deg[k]
-    n_live = g_eptr[K]
     g_succ = np.empty(n_live, index.dtype)
     g_sp = np.empty(n_live, np.float64)
-    # in group order the trip count is the group's degree (plus rare terminal edges): predictable
-    j = 0
-    for r in range(K):
-        k = row_of[r]
+    for k in range(K):
+        d = deg[k]
+        r = slot[d]
+        slot[d] += 1
+        state_rows[k] = r
+        g_rbar[r] = rbar_k[k]
+        g_state[r] = row_state[k]
+        j = edge_slot[d]
+        edge_slot[d] += d
+        g_eptr[r] = j
         for e in range(indptr[k], indptr[k + 1]):
             if not terminal[e]:
                 g_succ[j] = next_state[e]
                 g_sp[j] = prob[e]
                 j += 1
+    g_eptr[K] = n_live
     return state_ptr, active, has_unknown, state_rows, bounds, gdeg, g_rbar, g_state, g_eptr, g_succ, g_sp
 
 
@@ -142,26 +142,43 @@ def _backup(s, state_ptr, state_rows, has_unknown, g_rbar, g_eptr, g_succ, g_sp,
 
 
 @njit(cache=True, inline="always")
+def _group(lo, hi, e, d, g_rbar, g_state, g_succ, g_sp, gamma, V, Vn):
+    """Rows lo..hi of one group, each with ``d`` edges from edge ``e``: Vn(s) <- max(Vn(s), Q)."""
+    for r in range(lo, hi):
+        acc = 0.0
+        for j in range(d):
+            acc += g_sp[e + j] * V[g_succ[e + j]]
+        e += d
+        s = g_state[r]
+        q = g_rbar[r] + gamma * acc  # eq. 3
+        old = Vn[s]
+        Vn[s] = q if q > old else old  # a select, not max(): no branch
+    return e
+
+
+@njit(cache=True, inline="always")
 def _values(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, gamma, unknown, V, Vn):
     """Vn(s) = max_a Q(s, a), Q from V by eq. 3, for every state with rows.
 
     Rows are visited group by group, each group's rows having the same number of successors, so
-    the inner loop has a fixed trip count (no branch misses) and the max is taken by scatter."""
+    the inner loop has a fixed trip count (no branch misses; a literal one, unrolled, for the
+    common degrees 1-4) and the max is taken by scatter."""
     for i in range(active.shape[0]):
         s = active[i]
         Vn[s] = unknown if has_unknown[s] else -np.inf
     e = 0
     for g in range(gdeg.shape[0]):
-        d = gdeg[g]
-        for r in range(bounds[g], bounds[g + 1]):
-            acc = 0.0
-            for j in range(d):
-                acc += g_sp[e + j] * V[g_succ[e + j]]
-            e += d
-            s = g_state[r]
-            q = g_rbar[r] + gamma * acc  # eq. 3
-            old = Vn[s]
-            Vn[s] = q if q > old else old  # a select, not max(): no branch
+        d, lo, hi = gdeg[g], bounds[g], bounds[g + 1]
+        if d == 1:
+            e = _group(lo, hi, e, 1, g_rbar, g_state, g_succ, g_sp, gamma, V, Vn)
+        elif d == 2:
+            e = _group(lo, hi, e, 2, g_rbar, g_state, g_succ, g_sp, gamma, V, Vn)
+        elif d == 3:
+            e = _group(lo, hi, e, 3, g_rbar, g_state, g_succ, g_sp, gamma, V, Vn)
+        elif d == 4:
+            e = _group(lo, hi, e, 4, g_rbar, g_state, g_succ, g_sp, gamma, V, Vn)
+        else:
+            e = _group(lo, hi, e, d, g_rbar, g_state, g_succ, g_sp, gamma, V, Vn)
 
 
 @njit(cache=True)

@@ -280,13 +280,16 @@ class CountsPredictor(Predictor):
             indptr = np.empty(K + 1, np.int64)
             indptr[0], indptr[-1] = 0, E
             indptr[1:-1] = starts
+            row_state = self._rkey // A
+            deg = np.diff(indptr)
+            # x % n as x - (x // n) * n: numpy's int64 modulo is several times slower
             self._structure = (
-                self._rkey // A,
-                self._rkey % A,
+                row_state,
+                self._rkey - row_state * A,
                 indptr,
-                (ekey >> 1) % S,
+                (ekey >> 1) - erow * S,
                 (ekey & 1).astype(bool),
-                np.diff(indptr),
+                deg,
             )
         row_state, row_action, indptr, next_state, terminal, deg = self._structure
         prob = self._ecount / np.repeat(self._rn, deg)  # eq. 1
