@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import copy
 from pathlib import Path
-from typing import Annotated, Any, Union
+from typing import Annotated, Any, Literal, Union
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
@@ -74,6 +74,22 @@ def experiment_model(registry: Registry) -> type[BaseModel]:
         __config__=ConfigDict(extra="forbid", frozen=True),
         max_modules=(int, Field(8, ge=1, description="upper bound on the number of modules")),
         new_module=(NewModuleConfig, NewModuleConfig()),
+        act=(
+            Literal["selected", "mixture"],
+            Field(
+                "selected",
+                description="selected: the selected module's policy acts (hard selection, section 3); mixture: "
+                "argmax_a sum_i w_i Q_i(s, a) with the gate's belief w (QMDP; gates without a belief act as selected)",
+            ),
+        ),
+        assign_experience=(
+            Literal["step", "trial"],
+            Field(
+                "step",
+                description="step: each transition goes to the module selected at that step (section 3); trial: at "
+                "the trial's end all of its transitions go to the module the gate then selects",
+            ),
+        ),
         predictor=(_slot_union(registry, "predictor"), ...),
         planner=(_slot_union(registry, "planner"), ...),
         gate=(_slot_union(registry, "gate"), ...),

@@ -39,6 +39,18 @@ class FitConfig(ComponentConfig):
     learn_below: float = Field(
         20.0, description="a mature module learns its baseline only from trials whose LLR stays below this"
     )
+    outcome_drop: float = Field(
+        0.5,
+        ge=0,
+        lt=1,
+        description="a wrong module's trials end with this share less of the reward its trials usually end with",
+    )
+    run_trials: int = Field(
+        1,
+        ge=1,
+        description="the evidence of up to this many consecutive trials that each lean wrong adds up (1: each "
+        "trial alone; the opponent keeps a policy for many trials, so short trials' evidence can add up)",
+    )
     min_trials: int = Field(
         50,
         ge=0,
@@ -67,13 +79,21 @@ class TrialFit:
     def __init__(self, config: FitConfig) -> None:
         self.c = config
         self.coverage: list[float] = []
+        self.outcome: list[float] = []  # per module: mean final reward (clipped to [0, 1]) of its trials
+        self._final: float | None = None  # this trial's final reward, once it ended
         self.novelty: list[float] = []
         self.n_learned: list[int] = []
         self.trials_selected: list[int] = []
         self._counts = np.zeros((0, 3))  # per module in this trial: steps, known, novel
         self._known_llr = np.zeros(0)  # per module in this trial: the new-successor part of the LLR
         self.total = np.zeros(0)  # per module: the LLR summed over this trial so far
-        self.previous = np.zeros(0)  # per module: the LLR of the previous trial
+        # per module, over the unbroken run of trials before this one that each leaned wrong:
+        self.cusum = np.zeros(0)  # their LLR
+        self._run_known = np.zeros(0)  # their known pairs
+        self._run_known_llr = np.zeros(0)  # the new-outcome part of their LLR
+        # the last run_trials - 1 trials: (LLR, known pairs, known-pair LLR, leaned wrong) per module
+        self._history: deque[tuple[np.ndarray, ...]] = deque(maxlen=max(0, config.run_trials - 1))
+        self._prev_leaned = np.zeros(0, bool)  # per module: the previous trial leaned wrong
         self._steps_selected = np.zeros(0)
         self._novel_seen: set[tuple[int, int, int]] = set()
 
@@ -82,6 +102,7 @@ class TrialFit:
         return len(self.coverage)
 
     def add_module(self) -> None:
+        self.outcome.append(0.5)
         self.coverage.append(0.8)
         self.novelty.append(0.1)
         self.n_learned.append(0)
@@ -89,18 +110,31 @@ class TrialFit:
         self._counts = np.vstack([self._counts, np.zeros(3)])
         self._known_llr = np.append(self._known_llr, 0.0)
         self.total = np.append(self.total, 0.0)
-        self.previous = np.append(self.previous, 0.0)
+        self.cusum = np.append(self.cusum, 0.0)
+        self._run_known = np.append(self._run_known, 0.0)
+        self._run_known_llr = np.append(self._run_known_llr, 0.0)
+        self._prev_leaned = np.append(self._prev_leaned, False)
+        for i, past in enumerate(self._history):
+            self._history[i] = tuple(np.append(x, np.zeros(1, x.dtype)) for x in past)
         self._steps_selected = np.append(self._steps_selected, 0)
 
+    def evidence(self) -> np.ndarray:
+        """Per module, the LLR (wrong : right) of this trial plus that of the unbroken run of trials
+        before it that each leaned wrong. The opponent keeps a policy for many trials, so the
+        evidence of short trials adds up."""
+        return self.cusum + self.total
+
     def wrong(self, threshold: float) -> np.ndarray:
-        """Modules that this trial shows to be wrong: the trial's LLR passes ``threshold``, the
-        previous trial leaned the same way (the opponent keeps a new policy for a while; a single
-        odd trial is not a new situation), and the known pairs alone agree (:meth:`condemned`)."""
-        return (self.total > threshold) & (self.previous > 0) & self.condemned()
+        """Modules shown to be wrong: the accumulated LLR (:meth:`evidence`) passes ``threshold``,
+        the trials before this one already leaned that way (a single odd trial is not a new
+        situation), and this trial's known pairs alone agree (:meth:`condemned`)."""
+        return (self.evidence() > threshold) & self._prev_leaned & self.condemned()
 
     def condemned(self) -> np.ndarray:
-        """Modules for which the trial's known pairs themselves say "wrong" (see class doc)."""
-        return (self._counts[:, 1] >= self.c.min_known) & (self._known_llr > 0)
+        """Modules for which the known pairs themselves say "wrong" (see class doc), over this
+        trial and the run of wrong-leaning trials before it."""
+        known = self._run_known + self._counts[:, 1]
+        return (known >= self.c.min_known) & (self._run_known_llr + self._known_llr > 0)
 
     def mature(self) -> np.ndarray:
         return np.array(self.trials_selected) >= self.c.min_trials
@@ -119,14 +153,28 @@ class TrialFit:
                 self.n_learned[i] += 1
                 rate = max(self.c.baseline_rate, 1.0 / self.n_learned[i])  # running mean, then EMA
                 self.coverage[i] += rate * (known / steps - self.coverage[i])
+                if self._final is not None:
+                    self.outcome[i] += rate * (self._final - self.outcome[i])
                 if known >= 5:
                     self.novelty[i] += rate * (novel / known - self.novelty[i])
+        # consecutive trials that each lean wrong, on their known pairs too, add up; any other ends the run
+        leaned = (self.total > 0) & (self._known_llr > 0) & self.mature()  # a young module's runs do not count
+        self._prev_leaned = leaned
+        if self._history.maxlen:
+            self._history.append((self.total.copy(), self._counts[:, 1].copy(), self._known_llr.copy(), leaned))
+        sums = [np.zeros(self.n_modules) for _ in range(3)]
+        unbroken = np.ones(self.n_modules, bool)
+        for past in reversed(self._history):  # the trailing run of trials that leaned wrong
+            unbroken &= past[3]
+            for acc, x in zip(sums, past[:3], strict=False):
+                acc += np.where(unbroken, x, 0.0)
+        self.cusum, self._run_known, self._run_known_llr = sums
         self._counts[:] = 0
         self._known_llr[:] = 0
-        self.previous = self.total.copy()
         self.total[:] = 0
         self._steps_selected[:] = 0
         self._novel_seen.clear()
+        self._final = None
 
     def note_selected(self, i: int) -> None:
         self._steps_selected[i] += 1
@@ -144,7 +192,9 @@ class TrialFit:
                 counted = ~novel  # the same new transition again: no new evidence
             self._novel_seen.add(t)
         cov = np.clip(np.array(self.coverage), 0.05, 0.98)
-        nov = np.clip(np.array(self.novelty), 0.02, 0.6)
+        nov = np.clip(np.array(self.novelty), 0.02, 0.6)  # the module's measured rate of surprises where it is right
+        if observation.novelty is not None:  # ... or the pair's own unseen mass (Predictor.novelty), if higher
+            nov = np.clip(np.maximum(nov, np.asarray(observation.novelty, dtype=float)), 0.02, 0.6)
         cov_w = cov * (1 - c.coverage_drop)
         nov_w = np.minimum(nov + c.novelty_rise, 0.95)
         out = np.where(
@@ -155,21 +205,43 @@ class TrialFit:
         out = np.where(counted, out, 0.0)
         part = np.where(novel, np.log(nov_w / nov), np.log((1 - nov_w) / (1 - nov)))
         self._known_llr += np.where(counted & known, part, 0.0)
+        if observation.terminal and observation.reward is not None and self._steps_selected.any():
+            # how the trial ended, for the module that acted most in it: a module whose trials
+            # usually end well and now end badly is evidence that the situation changed
+            self._final = float(np.clip(observation.reward, 0.0, 1.0))
+            i = int(np.argmax(self._steps_selected))
+            rho = float(np.clip(self.outcome[i], 0.02, 0.98))
+            rho_w = rho * (1 - c.outcome_drop)
+            r = self._final
+            out[i] += r * np.log(rho_w / rho) + (1 - r) * np.log((1 - rho_w) / (1 - rho))
         self.total += out
         self._counts += np.stack([counted, counted & known, counted & novel], axis=1)
         return out
 
     def state_dict(self) -> dict[str, Any]:
-        return {"coverage": self.coverage, "novelty": self.novelty, "n_learned": self.n_learned,
-                "trials_selected": self.trials_selected}  # fmt: skip
+        return {"coverage": self.coverage, "novelty": self.novelty, "outcome": self.outcome, "n_learned": self.n_learned,
+                "trials_selected": self.trials_selected,
+                "history": [[x.tolist() for x in past] for past in self._history],
+                "prev_leaned": self._prev_leaned.tolist()}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         for key in ("coverage", "novelty", "n_learned", "trials_selected"):
             setattr(self, key, list(state[key]))
+        self.outcome = list(state.get("outcome", [0.5] * len(self.coverage)))
         self._counts = np.zeros((self.n_modules, 3))
         self._known_llr = np.zeros(self.n_modules)
         self.total = np.zeros(self.n_modules)
-        self.previous = np.zeros(self.n_modules)
+        self._history.clear()
+        self._prev_leaned = np.array(state.get("prev_leaned", [False] * self.n_modules), dtype=bool)
+        for past in state.get("history", []):
+            self._history.append((*(np.array(x, dtype=float) for x in past[:3]), np.array(past[3], dtype=bool)))
+        sums = [np.zeros(self.n_modules) for _ in range(3)]
+        unbroken = np.ones(self.n_modules, bool)
+        for past in reversed(self._history):
+            unbroken &= past[3]
+            for acc, x in zip(sums, past[:3], strict=False):
+                acc += np.where(unbroken, x, 0.0)
+        self.cusum, self._run_known, self._run_known_llr = sums
         self._steps_selected = np.zeros(self.n_modules)
 
 
@@ -278,6 +350,26 @@ class PaperGate(Gate):
             self._fit.load_state_dict(state["fit"])
 
 
+def module_likelihood(
+    prob: np.ndarray, visits: np.ndarray, novel_mass: np.ndarray, unknown_prob: float, backoff: float = 1.0
+) -> np.ndarray:
+    """Each module's likelihood of the observed transition, for comparing modules and "new".
+
+    A module that never saw (s, a) -- or a fresh module -- gives the transition ``unknown_prob``
+    (u): novelty of the state is evidence for no module. A module that knows the pair gives
+
+        p~_i = (1 - m_i) prob_i + m_i u,     m_i = max(b / (visits_i + b), novel_mass_i),
+
+    where m_i is the mass it leaves to what it has not seen there: its measured rate of surprises
+    at known pairs (``novel_mass``), so that one surprise in an aliased state space costs a factor
+    m_i, not a proof, while predicting a transition better than u counts for the module.
+    """
+    prob = np.asarray(prob, dtype=float)
+    visits = np.asarray(visits, dtype=float)
+    m = np.maximum(backoff / (visits + backoff), novel_mass)
+    return np.where(visits > 0, (1 - m) * prob + m * unknown_prob, unknown_prob)
+
+
 class BayesGateConfig(FitConfig):
     stay: float = Field(
         0.999, gt=0, lt=1, description="within a trial, P(the active module stays the same) per step"
@@ -286,23 +378,38 @@ class BayesGateConfig(FitConfig):
         1e-6, gt=0, lt=1, description="prior probability, at a trial's start, that no module fits this trial"
     )
     decide: float = Field(0.99, gt=0.5, lt=1, description="posterior of 'new' above which a module is added")
+    unknown_prob: float = Field(
+        0.005, gt=0, lt=1, description="likelihood of a transition from a pair a module never saw (see module_likelihood)"
+    )
+    backoff: float = Field(1.0, gt=0, description="pseudo-count b of what a module has not seen at a pair")
+    persistence_rate: float = Field(
+        0.1, gt=0, le=1, description="learning rate of P(a trial's module is the previous trial's)"
+    )
 
 
 class BayesGate(Gate):
-    """A Bayesian filter over which module fits the current trial, plus a "new" hypothesis.
+    """A Bayesian filter over which module fits the current trial, with a "new" hypothesis.
 
-    Hypotheses: h = i (module i is right for this trial; the others are wrong) and h = new
-    (every module is wrong). With :class:`TrialFit`'s per-step LLR_i (wrong : right), the
-    likelihood ratio of h = i to h = new is exp(-LLR_i), so
+    *Which module* (selection): a posterior over h = i, "module i is right for this trial". Each
+    step multiplies it by module i's likelihood of the observed transition
+    (:func:`module_likelihood`: a pair the module never saw is neutral, a surprise at a pair it
+    knows costs it that pair's unseen mass):
 
-    log P(h = i | data) = log prior_i - sum_t LLR_i(t) + const,   log P(new | data) = log prior_new + const.
+        log P(h = i | data) = log prior_i + sum_t log p~_i(t).
 
-    At a trial's start the prior is the modules' share of past trials (Dirichlet counts) with
-    ``new_prior`` for "new"; within a trial the hypothesis is sticky (``stay``; the opponent
-    keeps its policy for a trial). The selected module is the most probable module; a module
-    is added when P(new) passes ``decide`` and every module is mature -- a posterior over
-    explanations, not a threshold on p. As with the paper gate, a single odd trial is not a new
-    situation: the previous trial must have leaned to "new" as well (:meth:`TrialFit.wrong`).
+    Within a trial the hypothesis is sticky (``stay``). At a trial's start the prior mixes the
+    previous trial's module, weighted by the learned probability that the situation persists from
+    one trial to the next, with the modules' shares of past trials (Dirichlet counts). The
+    selected module is the most probable one; :meth:`weights` is the posterior.
+
+    *A new module* (section 3.4): h = new, "no module fits this trial", against each h = i, with
+    :class:`TrialFit`'s per-step log-likelihood ratio LLR_i (module i wrong : right):
+
+        P(new | data) = new_prior / (new_prior + sum_i prior_i exp(-sum_t LLR_i(t))).
+
+    A module is added when P(new) passes ``decide`` and every module is mature; as with the
+    paper gate, the previous trial must have leaned the same way (:meth:`TrialFit.wrong`): a
+    single odd trial is not a new situation.
     """
 
     kind: ClassVar[str] = "bayes"
@@ -312,67 +419,86 @@ class BayesGate(Gate):
         super().__init__(config)
         self.n_modules = 0
         self._fit = TrialFit(self.config)
-        self._log_post = np.zeros(1)  # modules..., new
+        self._log_post = np.zeros(0)  # per module
+        self._log_prior = np.zeros(0)
         self._selected = 0
         self._alarmed = False
+        self._last_winner: int | None = None
+        self._persist = 0.5  # P(this trial's module is the previous trial's)
+        self._stepped = False
 
     def _prior(self) -> np.ndarray:
-        c = self.config
-        if self.n_modules == 0:
-            return np.array([1.0])
         counts = np.array(self._fit.trials_selected, dtype=float)
         share = (counts + 1.0) / (counts.sum() + self.n_modules)
-        return np.append(share * (1 - c.new_prior), c.new_prior)
+        if self._last_winner is not None and self._last_winner < self.n_modules:
+            last = np.zeros(self.n_modules)
+            last[self._last_winner] = 1.0
+            share = self._persist * last + (1 - self._persist) * share
+        return share
 
     def begin_trial(self) -> None:
+        if self._stepped and self.n_modules:
+            winner = int(np.argmax(self._log_post))
+            if self._last_winner is not None:
+                same = float(winner == self._last_winner)
+                self._persist += self.config.persistence_rate * (same - self._persist)
+            self._last_winner = winner
+        self._stepped = False
         self._fit.end_trial(learn=not self._alarmed)
         self._alarmed = False
-        self._log_post = np.log(self._prior())
+        self._log_prior = np.log(self._prior())
+        self._log_post = self._log_prior.copy()
         if self.n_modules:
-            self._selected = int(np.argmax(self._log_post[:-1]))
+            self._selected = int(np.argmax(self._log_post))
 
     def add_module(self) -> None:
         self.n_modules += 1
         self._fit.add_module()
-        post = np.exp(self._log_post - self._log_post.max())
-        post /= post.sum()
         if self.n_modules == 1:
-            self._log_post = np.log(self._prior())
-        else:  # the new module takes over the belief in "new"
-            new = np.append(post[:-1], [post[-1], self.config.new_prior])
-            self._log_post = np.log(np.maximum(new / new.sum(), 1e-300))
+            self._log_post = self._log_prior = np.zeros(1)
+        else:  # the new module takes the belief that no module fitted
+            self._log_post = np.append(self._log_post, self._log_post.max())
+            self._log_prior = np.append(self._log_prior, self._log_prior.max())
         self._selected = self.n_modules - 1
 
     def current(self) -> int:
         return self._selected
 
+    def weights(self) -> np.ndarray | None:
+        if self.n_modules == 0:
+            return None
+        w = np.exp(self._log_post - self._log_post.max())
+        return w / w.sum()
+
+    def p_new(self) -> float:
+        """P(no module fits this trial | the trial so far)."""
+        c = self.config
+        odds = np.exp(np.clip(np.log(c.new_prior) - self._log_prior + self._fit.evidence(), -700, 700))
+        return float(1.0 / (1.0 + np.sum(1.0 / odds)))
+
     def step(self, observation: GateInput) -> GateDecision:
         c = self.config
+        self._stepped = True
         self._fit.note_selected(self._selected)
-        llr = self._fit.llr(observation)
-        # among the modules that know (s, a) and expected the successor, the better predictor
-        # gains: log p_i relative to their mean (this leaves the comparison with "new" unbiased)
-        p = np.asarray(observation.prob, dtype=float)
-        visits = np.asarray(observation.visits, dtype=float)
-        usual = (visits >= c.min_visits) & (p * (visits + 1) >= 0.5)
-        if usual.sum() > 1:
-            lp = np.log(np.maximum(p, 1e-12))
-            llr = llr - np.where(usual, lp - lp[usual].mean(), 0.0)
-        post = np.exp(self._log_post - self._log_post.max())
-        post /= post.sum()
+        self._fit.llr(observation)
+        if observation.novelty is not None:
+            unseen_mass = np.asarray(observation.novelty, dtype=float)
+        else:
+            unseen_mass = np.clip(np.array(self._fit.novelty), 0.02, 0.6)  # each module's rate where it is right
+        p = module_likelihood(observation.prob, observation.visits, unseen_mass, c.unknown_prob, c.backoff)
+        post = self.weights()
         k = len(post)
         moved = post * c.stay + (1 - c.stay) * (1 - post) / max(k - 1, 1)  # sticky hypothesis
-        self._log_post = np.log(np.maximum(moved, 1e-300)) + np.append(-llr, 0.0)
+        self._log_post = np.log(np.maximum(moved, 1e-300)) + np.log(p)
         self._log_post -= self._log_post.max()
-        self._selected = int(np.argmax(self._log_post[:-1]))
-        post = np.exp(self._log_post)
-        post /= post.sum()
-        all_bad = bool(post[-1] > c.decide and np.all(self._fit.mature()) and np.all(self._fit.wrong(0.0)))
+        self._selected = int(np.argmax(self._log_post))
+        all_bad = bool(self.p_new() > c.decide and np.all(self._fit.mature()) and np.all(self._fit.wrong(0.0)))
         self._alarmed |= all_bad
-        return GateDecision(self._selected, all_bad, post[:-1])
+        return GateDecision(self._selected, all_bad, self.weights())
 
     def state_dict(self) -> dict[str, Any]:
-        return {"selected": self._selected, "n_modules": self.n_modules, "fit": self._fit.state_dict()}
+        return {"selected": self._selected, "n_modules": self.n_modules, "fit": self._fit.state_dict(),
+                "last_winner": self._last_winner, "persist": self._persist}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         n = int(state["n_modules"])
@@ -382,7 +508,10 @@ class BayesGate(Gate):
             self.add_module()
         self._fit.load_state_dict(state["fit"])
         self._selected = int(state["selected"])
-        self._log_post = np.log(self._prior())
+        self._last_winner = state.get("last_winner")
+        self._persist = float(state.get("persist", 0.5))
+        self._log_prior = np.log(self._prior())
+        self._log_post = self._log_prior.copy()
 
 
 class RLCDGateConfig(ComponentConfig):

@@ -220,6 +220,28 @@ class Predictor(Component, ABC):
         (or an equivalent confidence count). 0 means "never seen": a low :meth:`prob` there is
         novelty of the state, not evidence that the model is wrong."""
 
+    def transition_prob(
+        self,
+        state: np.ndarray,
+        action: np.ndarray,
+        next_state: np.ndarray,
+        terminal: np.ndarray,
+        reward: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """P(s', terminal, reward | s, a): the probability of the observed transition together
+        with whether it ended the trial and the reward it gave (a kick that used to reach a
+        teammate and is now intercepted is a surprise even where the next state is the same).
+        Default: :meth:`prob`, for a model that predicts successor states only. This is what the
+        learner gives the gate."""
+        return self.prob(state, action, next_state)
+
+    def novelty(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """For each (s, a): the probability that its next successor is one the model has never
+        seen there (1 where (s, a) was never seen). A surprise at a pair whose successors are
+        well known is strong evidence that the model is wrong; at a noisy pair it is not.
+        Default: 1 / (visits + 1); count models give Good-Turing's unseen mass."""
+        return 1.0 / (np.asarray(self.visits(state, action), dtype=float) + 1.0)
+
     @abstractmethod
     def planning_model(self) -> PlanningModel:
         """Successor distributions and expected rewards of the known (s, a) pairs (eq. 1, 2)."""
@@ -284,13 +306,18 @@ class GateInput:
     ``visits[i]`` is module i's evidence for (s_{t-1}, a_{t-1}) (0 = never seen).
     ``opponent_policy`` is ground truth, present only so that the oracle baseline can exist;
     a learning gate must ignore it. ``transition`` is the observed (s, a, s'), for gates that
-    treat a repeated transition differently from a new one.
+    treat a repeated transition differently from a new one. ``novelty[i]`` is module i's
+    :meth:`Predictor.novelty` of (s_{t-1}, a_{t-1}), when the learner provides it; ``reward``
+    and ``terminal`` are the transition's reward and whether it ended the trial.
     """
 
     prob: np.ndarray
     visits: np.ndarray
     opponent_policy: str | None = None
     transition: tuple[int, int, int] | None = None
+    novelty: np.ndarray | None = None
+    reward: float | None = None
+    terminal: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -331,6 +358,11 @@ class Gate(Component, ABC):
     @abstractmethod
     def current(self) -> int:
         """The module selected now."""
+
+    def weights(self) -> np.ndarray | None:
+        """The gate's belief over the modules now (non-negative, summing to 1), for an agent
+        that acts on a mixture of the modules' values; ``None`` (the default) if it has none."""
+        return None
 
     def observe_truth(self, opponent_policy: str | None) -> None:
         """Ground truth at a trial's start (the other agent's policy), called right after

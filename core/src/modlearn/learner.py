@@ -81,6 +81,7 @@ class ModularAgent:
         self.learning = True
         self._window: deque[tuple[int, int]] = deque(maxlen=int(getattr(cfg.gate, "window", 10)))
         self._trial = 0
+        self._added_in_trial = False
         self.add_module()
 
     # --- modules -----------------------------------------------------------------------------
@@ -109,6 +110,7 @@ class ModularAgent:
         self.gate.begin_trial()
         self.gate.observe_truth(opponent)
         self._window.clear()
+        self._added_in_trial = False
         for i, m in enumerate(self.modules):
             self._reseed(m.planner, derive_seed(self.seed, trial, i, 3))
         self._feed_trial = self.feed_trials_left > 0 and self.learning
@@ -129,18 +131,32 @@ class ModularAgent:
             pass
 
     def act(self, state: int, *, explore: bool = True) -> int:
-        """The selected module's action for ``state`` (``explore``: with the planner's exploration)."""
-        return self.modules[self.active].planner.act(int(state), explore=explore)
+        """The action for ``state`` (``explore``: with the planner's exploration): the selected
+        module's, or with ``act: mixture`` the best under the gate's belief over the modules."""
+        planner = self.modules[self.active].planner
+        weights = self.gate.weights() if self.cfg.act == "mixture" and not self._feeding else None
+        if weights is None or self.n_modules == 1:
+            return planner.act(int(state), explore=explore)
+        rng = getattr(planner, "rng", None)
+        epsilon = getattr(planner, "epsilon", None)
+        if explore and rng is not None and callable(epsilon) and rng.random() < epsilon(int(state)):
+            return int(rng.integers(self.n_actions))  # the selected module's exploration
+        q = sum(w * m.planner.q_values(int(state)) for w, m in zip(weights, self.modules, strict=True))
+        best = np.flatnonzero(q >= q.max() - 1e-9 * max(1.0, abs(float(q.max()))))
+        return int(best[0]) if len(best) == 1 or rng is None else int(best[rng.integers(len(best))])
 
     def observe(
         self, state: int, action: int, next_state: int, reward: float, terminal: bool, opponent: str | None = None
     ) -> StepResult:
         """Score the transition under every module, let the gate choose, store the experience."""
-        s, a, s2 = np.array([state]), np.array([action]), np.array([next_state])
-        probs = np.array([float(m.predictor.prob(s, a, s2)[0]) for m in self.modules])
+        s, a, s2, t = np.array([state]), np.array([action]), np.array([next_state]), np.array([bool(terminal)])
+        r = np.array([float(reward)])
+        probs = np.array([float(m.predictor.transition_prob(s, a, s2, t, r)[0]) for m in self.modules])
         visits = np.array([float(m.predictor.visits(s, a)[0]) for m in self.modules])
-        decision = self.gate.step(GateInput(prob=probs, visits=visits, opponent_policy=opponent,
-                                            transition=(int(state), int(action), int(next_state))))  # fmt: skip
+        novelty = np.array([float(m.predictor.novelty(s, a)[0]) for m in self.modules])
+        decision = self.gate.step(GateInput(prob=probs, visits=visits, opponent_policy=opponent, novelty=novelty,
+                                            transition=(int(state), int(action), int(next_state)),
+                                            reward=float(reward), terminal=bool(terminal)))  # fmt: skip
         added = False
         if self._feeding:
             selected = self.n_modules - 1
@@ -152,7 +168,7 @@ class ModularAgent:
                 selected = self.add_module()
                 self.feed_left = nm.feed_steps
                 self.feed_trials_left = nm.feed_trials
-                added = True
+                added = self._added_in_trial = True
                 self._hand_over_window(selected)
         if self.learning:
             self.modules[selected].pending.append((int(state), int(action), int(next_state), float(reward), bool(terminal)))
@@ -177,7 +193,16 @@ class ModularAgent:
         self._window.clear()
 
     def end_trial(self) -> list[int]:
-        """Update each module that got experience and re-plan; return their indices."""
+        """Update each module that got experience and re-plan; return their indices.
+
+        With ``assign_experience: trial`` the trial's transitions first all go to the module the
+        gate selects at its end (not in a trial in which a module was added or fed)."""
+        if self.cfg.assign_experience == "trial" and not self._feeding and not self._added_in_trial:
+            owner = self.modules[self.gate.current()]
+            for m in self.modules:
+                if m is not owner and m.pending:
+                    owner.pending.extend(m.pending)
+                    m.pending.clear()
         return [i for i, m in enumerate(self.modules) if m.flush()]
 
     # --- checkpoints -------------------------------------------------------------------------

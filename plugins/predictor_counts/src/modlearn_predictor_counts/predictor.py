@@ -17,6 +17,7 @@ trial is a different outcome from reaching s' and going on, and the planner sees
 from __future__ import annotations
 
 import json
+import math
 import zlib
 from pathlib import Path
 from typing import Literal
@@ -118,6 +119,9 @@ class CountsPredictor(Predictor):
             1.0, gt=0, description="dirichlet: total pseudo-count over all successors of a (s, a)"
         )
         floor: float = Field(1e-7, gt=0, lt=1, description="floor: the least prob() of a successor of a seen (s, a)")
+        reward_scale: float = Field(
+            0.05, gt=0, description="transition_prob: rewards this close to an edge's usual reward are not a surprise"
+        )
         unseen_pair_prob: float | None = Field(
             None, gt=0, le=1, description="prob() of any s' for a never-seen (s, a); default 1/n_states"
         )
@@ -151,6 +155,9 @@ class CountsPredictor(Predictor):
         # fast path for size-1 batches: pair key -> n(s,a); (pair key)*S + s' -> n(s,a,s') over both terminal bits
         self._n_pair: dict[int, int] = {}
         self._n_succ: dict[int, int] = {}
+        self._n_edge: dict[int, int] = {}  # edge key -> n(s,a,s',terminal)
+        self._reward_moments: dict[int, tuple[float, float]] = {}  # edge key -> (sum r, sum r^2)
+        self._n_single: dict[int, int] = {}  # pair key -> outcomes (s', terminal) seen exactly once there
         self._model: PlanningModel | None = None
         self._structure: tuple | None = None  # cached (row_state, row_action, indptr, next_state, terminal, deg)
 
@@ -163,6 +170,12 @@ class CountsPredictor(Predictor):
             return
         self._log.append(s=s, a=a, s2=s2, r=r, term=t)
         self._add_to_tables(s, a, s2, r, t)
+
+    def _add_reward_moments(self, ekey: np.ndarray, r: np.ndarray) -> None:
+        mom = self._reward_moments
+        for e, rv in zip(ekey.tolist(), np.asarray(r, dtype=float).tolist(), strict=True):
+            s1, s2 = mom.get(e, (0.0, 0.0))
+            mom[e] = (s1 + rv, s2 + rv * rv)
 
     def _add_to_tables(self, s, a, s2, r, t) -> None:
         S, A = self.n_states, self.n_actions
@@ -182,9 +195,14 @@ class CountsPredictor(Predictor):
         n_pair = self._n_pair
         for k, c in zip(upair.tolist(), pcount.tolist(), strict=True):
             n_pair[k] = n_pair.get(k, 0) + c
-        n_succ = self._n_succ
-        for k, c in zip((uk >> 1).tolist(), ucount.tolist(), strict=True):
-            n_succ[k] = n_succ.get(k, 0) + c
+        self._add_reward_moments(ekey, r)
+        n_succ, n_edge, single, S2 = self._n_succ, self._n_edge, self._n_single, 2 * self.n_states
+        for e, c in zip(uk.tolist(), ucount.tolist(), strict=True):
+            n_succ[e >> 1] = n_succ.get(e >> 1, 0) + c
+            old = n_edge.get(e, 0)
+            n_edge[e] = old + c
+            if old == 1 or old + c == 1:  # outcomes (s', terminal) seen exactly once, per pair (Good-Turing)
+                single[e // S2] = single.get(e // S2, 0) + (old + c == 1) - (old == 1)
         self._model = None
         if new_edges or new_rows:
             self._structure = None
@@ -260,6 +278,43 @@ class CountsPredictor(Predictor):
             )
         pair = np.asarray(state, np.int64) * self.n_actions + np.asarray(action, np.int64)
         return self._lookup(pair, self._rkey, self._rn)
+
+    def transition_prob(self, state, action, next_state, terminal, reward=None) -> np.ndarray:
+        """Eq. 1 for the outcome (s', terminal), with the prior of :meth:`prob`; with ``reward``,
+        times how usual the reward is on that edge: the two-sided tail probability of a normal law
+        with the edge's mean and variance of rewards (plus ``reward_scale``^2), at least
+        1 / (2 (n + 1)) for an edge seen n times (1 on an edge never seen)."""
+        A, S, n_pair, n_edge, rmom = self.n_actions, self.n_states, self._n_pair, self._n_edge, self._reward_moments
+        scale2 = self.config.reward_scale**2
+        cols = [np.asarray(x).tolist() for x in (state, action, next_state, terminal)]
+        rewards = np.asarray(reward, dtype=float).tolist() if reward is not None else [None] * len(cols[0])
+        out = []
+        for si, ai, s2i, ti, ri in zip(*cols, rewards, strict=True):
+            k = si * A + ai
+            n = n_pair.get(k, 0)
+            if n == 0:
+                out.append(self._p_unseen)
+                continue
+            e = (k * S + s2i) * 2 + int(ti)
+            ne = n_edge.get(e, 0)
+            p = self._smooth(ne, n)
+            if ri is not None and ne > 0:
+                s1, s2 = rmom.get(e, (0.0, 0.0))
+                mean = s1 / ne
+                sd = math.sqrt(max(0.0, s2 / ne - mean * mean) + scale2)
+                p *= max(math.erfc(abs(ri - mean) / (sd * math.sqrt(2.0))), 0.5 / (ne + 1.0))
+            out.append(p)
+        return np.array(out, dtype=float)
+
+    def novelty(self, state, action) -> np.ndarray:
+        """Good-Turing's unseen mass with one added observation: (n1 + 1) / (n + 1), n1 the
+        outcomes (s', terminal) seen exactly once at (s, a) out of n visits; 1 for a never-seen pair."""
+        A, n_pair, single = self.n_actions, self._n_pair, self._n_single
+        out = []
+        for si, ai in zip(np.asarray(state).tolist(), np.asarray(action).tolist(), strict=True):
+            k = si * A + ai
+            out.append((single.get(k, 0) + 1.0) / (n_pair.get(k, 0) + 1.0))
+        return np.array(out, dtype=float)
 
     # --- the planner's view ---------------------------------------------------------------------
 
@@ -452,3 +507,11 @@ class CountsPredictor(Predictor):
         for k, c in zip((ekey >> 1).tolist(), ecount.tolist(), strict=True):
             n_succ[k] = n_succ.get(k, 0) + c
         self._n_succ = n_succ
+        self._n_edge = dict(zip(ekey.tolist(), ecount.tolist(), strict=True))
+        log_key = ((arrays["log_s"] * A + arrays["log_a"]) * S + arrays["log_s2"]) * 2 + arrays["log_term"].astype(np.int64)
+        self._reward_moments = {}
+        self._add_reward_moments(log_key, arrays["log_r"])
+        single: dict[int, int] = {}
+        for e in ekey[ecount == 1].tolist():
+            single[e // (2 * S)] = single.get(e // (2 * S), 0) + 1
+        self._n_single = single
