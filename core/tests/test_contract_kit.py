@@ -70,14 +70,14 @@ def test_other_gates_pass_the_kit(gate_cls):
     check_gate(lambda: cls(cls.Config(**({"min_trials": 0} if gate_cls == "bayes" else {}))))
 
 
-def test_bayes_gate_prefers_the_better_module_and_ignores_unseen_pairs():
+def test_bayes_gate_prefers_the_better_module():
     from modlearn.gates import BayesGate
 
     gate = BayesGate()
     gate.add_module()
     gate.add_module()
     gate.begin_trial()
-    for _ in range(10):  # module 1 has never seen these pairs: no evidence either way
+    for _ in range(10):  # module 0 knows these pairs and predicts them better than a module that does not
         d = gate.step(GateInput(prob=np.array([0.6, 1e-5]), visits=np.array([9, 0])))
     assert d.selected == 0 and not d.all_bad
     for _ in range(20):

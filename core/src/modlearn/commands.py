@@ -131,7 +131,8 @@ def fig7_command(
     seeds: Annotated[int, typer.Option(help="seeds per condition")] = 10,
     output: Annotated[Path, typer.Option("--out", help="output folder")] = Path("runs/fig7"),
     conditions: Annotated[str, typer.Option(help="comma list of conditions")] = (
-        "multi_sched,mono_sched,multi_nosched,mono_nosched,oracle_sched,multi_sched_bayes,multi_nosched_bayes"
+        "multi_sched,mono_sched,multi_nosched,mono_nosched,oracle_sched,oracle_step_sched,multi_sched_bayes,"
+        "multi_nosched_bayes"
     ),
     workers: Annotated[int, typer.Option(help="parallel processes")] = os.cpu_count() or 1,
     executor: Annotated[str, typer.Option(help="local or ray (RAY_ADDRESS or --ray-address)")] = "local",

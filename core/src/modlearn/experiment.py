@@ -40,6 +40,7 @@ FIG7_CONDITIONS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "multi_nosched": _no_schedule,
     "mono_nosched": lambda base: _merge(_no_schedule(base), MONO),
     "oracle_sched": lambda base: {"agent": {"gate": {"kind": "oracle"}}},
+    "oracle_step_sched": lambda base: {"agent": {"gate": {"kind": "oracle", "before_first_action": False}}},
     "multi_sched_bayes": lambda base: {"agent": {"gate": {"kind": "bayes"}}},
     "multi_nosched_bayes": lambda base: _merge(_no_schedule(base), {"agent": {"gate": {"kind": "bayes"}}}),
 }

@@ -63,17 +63,23 @@ class TrialFit:
     """Per step, the log-likelihood ratio "module i is wrong" : "module i is right" (LLR_i).
 
     Each step gives two observations per module: whether it knows (s, a) (visits >= min_visits)
-    and, if so, whether the successor is new to it there (it expects fewer than half an
-    occurrence in its N tries: p (N + 1) < 1/2). A right module knows a share c of the pairs and
-    is surprised at a rate r, both learned from the trials it explained (running means); a wrong
-    module knows c (1 - coverage_drop) and is surprised at r + novelty_rise. One unknown pair is
-    weak evidence (a new state is no proof of a new opponent); a sustained excess of unknown
-    pairs and new successors is strong evidence. A transition already found new in the trial is
-    not counted again (the models change only between trials).
+    and, if so, whether the outcome (s', terminal, reward) is new to it there (it expects fewer
+    than half an occurrence in its N tries: p (N + 1) < 1/2). A right module knows a share c of
+    the pairs (learned from the trials it explained, a running mean) and is surprised at a pair
+    with probability r: the larger of its measured rate of surprises and the pair's own unseen
+    mass (:meth:`Predictor.novelty`; a surprise where the outcomes are well known weighs more
+    than one at a noisy pair). A wrong module knows c (1 - coverage_drop) and is surprised at
+    r + novelty_rise. One unknown pair is weak evidence (a new state is no proof of a new
+    opponent); a sustained excess of unknown pairs and new outcomes is strong evidence. A
+    transition already found new in the trial is not counted again (the models change only
+    between trials). When the trial ends, its final reward is evidence about the module that
+    acted most: its trials usually end with a mean reward rho, a wrong module's with
+    rho (1 - outcome_drop).
 
     Unknown pairs alone never condemn a module: :meth:`condemned` also asks that the module knew
-    at least ``min_known`` of the trial's pairs and that, on those, the new-successor evidence
-    alone already points to "wrong".
+    at least ``min_known`` pairs and that, on those, the new-outcome evidence alone already points
+    to "wrong". With ``run_trials`` > 1 the evidence of consecutive trials that each lean wrong
+    adds up (:meth:`evidence`).
     """
 
     def __init__(self, config: FitConfig) -> None:
@@ -572,7 +578,12 @@ class RLCDGate(Gate):
 
 
 class OracleGateConfig(ComponentConfig):
-    pass
+    before_first_action: bool = Field(
+        True,
+        description="true: the right module acts from a trial's first action on (the upper bound of any learner); "
+        "false: it is chosen at the first observed transition, as a gate that reads transitions could at best, so "
+        "the first action comes from the previous trial's module",
+    )
 
 
 class OracleGate(Gate):
@@ -598,7 +609,8 @@ class OracleGate(Gate):
         return self._selected
 
     def observe_truth(self, opponent_policy: str | None) -> None:
-        self.select_for(opponent_policy)  # the right module from the trial's first action on
+        if self.config.before_first_action:
+            self.select_for(opponent_policy)  # the right module from the trial's first action on
 
     def select_for(self, policy: str | None) -> bool:
         """Point at ``policy``'s module; return True if it needs a module that does not exist."""

@@ -120,7 +120,7 @@ def test_update_rejects_bad_input():
 
 def test_save_load_roundtrip_keeps_experience(tmp_path):
     rng = np.random.default_rng(3)
-    exp = random_experience(rng)
+    exp = random_experience(rng, n=150)
     pred = make(prior_mass=0.5)
     pred.update(*exp)
     path = tmp_path / "m.counts"
@@ -166,3 +166,40 @@ def test_load_errors_name_the_file(tmp_path):
         assert str(bad) in str(exc.value)
     with pytest.raises(ValueError, match="missing"):
         CountsPredictor.load(tmp_path / "missing")
+
+
+def test_novelty_is_good_turing_over_outcomes_and_survives_save_load(tmp_path):
+    rng = np.random.default_rng(3)
+    exp = random_experience(rng, n=150)
+    pred = make()
+    pred.update(*exp)
+    s, a, s2, r, t = exp
+    n_sa, _, edges = brute_force(*exp)
+    unseen = next((x, y) for x in range(S) for y in range(A) if (x, y) not in n_sa)
+    pairs = sorted(n_sa)[:25] + [unseen]
+    want = []
+    for si, ai in pairs:
+        n = n_sa.get((si, ai), 0)
+        singles = sum(1 for k, v in edges.items() if k[:2] == (si, ai) and len(v) == 1)
+        want.append((singles + 1) / (n + 1) if n else 1.0)
+    ps, pa = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+    assert np.allclose(pred.novelty(ps, pa), want)
+    pred.save(tmp_path / "m.counts")
+    assert np.allclose(CountsPredictor.load(tmp_path / "m.counts").novelty(ps, pa), want)
+
+
+def test_transition_prob_tells_ending_and_reward_apart():
+    pred = make()
+    n = 40
+    pred.update(np.full(n, 2), np.full(n, 1), np.full(n, 5), np.ones(n), np.ones(n, bool))  # always ends, reward 1
+    one = np.array([2]), np.array([1]), np.array([5])
+    p_end = pred.transition_prob(*one, np.array([True]))[0]
+    assert p_end == pytest.approx(pred.prob(*one)[0])
+    assert pred.transition_prob(*one, np.array([False]))[0] < p_end / n  # reaching s' and going on: new
+    usual = pred.transition_prob(*one, np.array([True]), np.array([0.98]))[0]
+    assert usual == pytest.approx(p_end * 0.69, rel=0.05)  # 0.4 reward scales from the mean: tail ~0.69
+    failed = pred.transition_prob(*one, np.array([True]), np.array([0.0]))[0]
+    assert failed == pytest.approx(p_end * 0.5 / (n + 1))  # a reward never seen on the edge
+    assert pred.transition_prob(np.array([3]), np.array([1]), np.array([5]), np.array([True]))[0] == pred.prob(
+        np.array([3]), np.array([1]), np.array([5])
+    )[0]  # an unknown pair: the unseen-pair probability

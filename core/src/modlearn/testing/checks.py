@@ -144,6 +144,14 @@ def check_predictor(make: Callable[[], Predictor], *, n_states: int = 40, n_acti
     if v.shape != (4,) or not (v[0] > 0 and v[1] > 0 and v[2] > 0 and v[3] == 0):
         raise _fail(pred, f"visits() must be > 0 for seen (s, a) and 0 for unseen, got {v}")
 
+    nov = np.asarray(pred.novelty(np.array([1, 3, 0], i64), np.array([0, 1, 2], i64)), dtype=float)
+    if nov.shape != (3,) or not np.all((nov > 0) & (nov <= 1)) or nov[2] != 1.0 or not nov[0] < 0.5:
+        raise _fail(pred, f"novelty() must be in (0, 1], small for a pair seen 20 times, 1 for an unseen pair; got {nov}")
+    one = np.array([6], i64), np.array([2], i64), np.array([7], i64)
+    tp = np.asarray(pred.transition_prob(*one, np.array([True]), np.array([1.0])), dtype=float)
+    if tp.shape != (1,) or not (0 < tp[0] <= 1) or not tp[0] > 0.5:
+        raise _fail(pred, f"transition_prob() of the always-seen (s', terminal, reward) must be in (0.5, 1], got {tp}")
+
     model = pred.planning_model()
     if not isinstance(model, PlanningModel):
         raise _fail(pred, "planning_model() must return a PlanningModel")

@@ -1,0 +1,147 @@
+"""The built-in gates' evidence: module likelihoods, the fit test, trial outcomes, and the agent's
+mixture acting and trial-level assignment."""
+
+import numpy as np
+import pytest
+import yaml
+from conftest import TOY_CONFIG
+from modlearn.config import validate_config
+from modlearn.gates import BayesGate, FitConfig, PaperGate, TrialFit, module_likelihood
+from modlearn.interfaces import GateInput
+from modlearn.learner import ModularAgent
+from modlearn.training import read_metrics, train
+
+
+def test_module_likelihood_is_neutral_on_unknown_pairs_and_costs_the_unseen_mass_on_surprises():
+    u = 0.005
+    p = module_likelihood(np.array([0.0, 0.0, 0.9]), np.array([0, 99, 99]), np.array([0.3, 0.02, 0.02]), u)
+    assert p[0] == u  # never saw (s, a): like a fresh module
+    assert p[1] == pytest.approx(0.02 * u)  # saw it 99 times, never this outcome: pays its unseen mass
+    assert p[2] == pytest.approx(0.98 * 0.9 + 0.02 * u)
+    # with few visits the pseudo-count bounds the unseen mass from below
+    assert module_likelihood(np.array([0.0]), np.array([1]), np.array([0.01]), u)[0] == pytest.approx(0.5 * u)
+
+
+def test_bayes_gate_leaves_a_module_contradicted_where_it_knows_well():
+    gate = BayesGate()
+    for _ in range(2):
+        gate.add_module()
+    gate.begin_trial()
+    assert gate.current() in (0, 1)
+    gate._selected = 0
+    # module 0 predicted this transition of a pair it saw 200 times with unseen mass 0.005; module 1
+    # never saw the pair
+    d = gate.step(GateInput(prob=np.array([1e-6, 1e-5]), visits=np.array([200, 0]), novelty=np.array([0.005, 1.0])))
+    assert d.selected == 1
+    w = gate.weights()
+    assert w.shape == (2,) and np.all(w >= 0) and w.sum() == pytest.approx(1.0) and w[1] > 0.99
+
+
+def test_bayes_gate_learns_that_the_situation_persists_between_trials():
+    gate = BayesGate(BayesGate.Config(persistence_rate=0.5))
+    for _ in range(2):
+        gate.add_module()
+    obs = GateInput(prob=np.array([0.01, 0.9]), visits=np.array([50, 50]), novelty=np.array([0.02, 0.02]))
+    for _ in range(6):  # module 1 wins every trial
+        gate.begin_trial()
+        for _ in range(5):
+            gate.step(obs)
+    gate.begin_trial()
+    assert gate._persist > 0.9
+    assert gate.current() == 1 and gate.weights()[1] > 0.9  # before the trial's first transition
+
+
+def test_trial_outcome_counts_against_a_module_whose_trials_used_to_end_well():
+    fit = TrialFit(FitConfig())
+    fit.add_module()
+    fit.outcome[0] = 0.95
+
+    def trial(final_reward):
+        fit.note_selected(0)
+        return fit.llr(GateInput(prob=np.array([0.5]), visits=np.array([10]), reward=final_reward, terminal=True))[0]
+
+    failed, passed = trial(0.0), None
+    fit.end_trial(learn=False)
+    passed = trial(1.0)
+    known_only = fit.llr(GateInput(prob=np.array([0.5]), visits=np.array([10])))[0]
+    assert failed - known_only == pytest.approx(np.log((1 - 0.475) / (1 - 0.95)))
+    assert passed - known_only == pytest.approx(np.log(0.5))
+
+
+def test_fit_evidence_of_consecutive_wrong_trials_adds_up_with_run_trials():
+    def run(run_trials):
+        fit = TrialFit(FitConfig(min_trials=0, learn_below=0.0, run_trials=run_trials))
+        fit.add_module()
+        surprise = GateInput(prob=np.array([1e-6]), visits=np.array([100]), novelty=np.array([0.01]))
+        for _ in range(3):  # three short trials, each surprised at pairs it knows well
+            for _ in range(6):
+                fit.note_selected(0)
+                fit.llr(surprise)
+            per_trial = float(fit.total[0])
+            fit.end_trial(learn=True)
+        return fit, per_trial
+
+    alone, per_trial = run(1)
+    assert per_trial > 0 and alone.evidence()[0] == 0.0
+    three, _ = run(3)
+    assert three.cusum[0] == pytest.approx(2 * per_trial)  # the two trials before the current one
+
+
+def test_paper_gate_fit_test_fires_on_surprises_at_well_known_pairs_not_at_noisy_ones():
+    def trials_until_alarm(novelty, n_trials=6):
+        gate = PaperGate(PaperGate.Config(min_trials=0, learn_below=0.0))
+        gate.add_module()
+        for t in range(n_trials):
+            gate.begin_trial()
+            for _ in range(30):
+                d = gate.step(GateInput(prob=np.array([1e-6]), visits=np.array([80]), novelty=np.array([novelty])))
+                if d.all_bad:
+                    return t
+        return None
+
+    assert trials_until_alarm(0.01) == 1  # the second trial that leans wrong
+    assert trials_until_alarm(0.6) is None  # surprises are this pair's normal
+
+
+def _toy_cfg(registry, **agent):
+    data = yaml.safe_load(TOY_CONFIG)
+    data["agent"].update(agent)
+    return validate_config(data, registry)
+
+
+def test_mixture_acting_maximises_the_belief_weighted_q(toy_registry):
+    cfg = _toy_cfg(toy_registry, act="mixture", gate={"kind": "bayes", "min_trials": 0})
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    agent.add_module()
+    for m in agent.modules:
+        m.planner.config.__dict__["epsilon"] = 0.0
+    agent.modules[0].planner.q[3] = [1.0, 0.0]
+    agent.modules[1].planner.q[3] = [0.0, 0.8]
+    agent.gate._log_post = np.log(np.array([0.3, 0.7]))
+    agent.active = 0
+    assert agent.act(3) == 1  # 0.3 * 1.0 < 0.7 * 0.8
+    agent.gate._log_post = np.log(np.array([0.6, 0.4]))
+    assert agent.act(3) == 0
+
+
+def test_trial_assignment_gives_the_whole_trial_to_the_final_module(toy_registry):
+    cfg = _toy_cfg(toy_registry, assign_experience="trial", gate={"kind": "bayes", "min_trials": 0})
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    agent.add_module()
+    agent.feed_left = agent.feed_trials_left = 0
+    agent.begin_trial(0)
+    agent.modules[0].pending.append((0, 1, 1, 0.0, False))
+    agent.modules[1].pending.append((1, 1, 2, 0.0, False))
+    agent.gate._selected = 1
+    assert agent.end_trial() == [1]
+    assert agent.modules[1].predictor.n_transitions == 2 and agent.modules[0].predictor.n_transitions == 0
+
+
+@pytest.mark.parametrize("agent_changes", [{"act": "mixture"}, {"assign_experience": "trial"}])
+def test_bayes_runs_with_the_agent_options_resume_exactly(toy_registry, tmp_path, agent_changes):
+    cfg = _toy_cfg(toy_registry, gate={"kind": "bayes", "min_trials": 5}, **agent_changes)
+    whole = read_metrics(train(cfg, run_dir=tmp_path / "whole").directory)
+    train(cfg, run_dir=tmp_path / "split", stop_after=33)
+    train(cfg, run_dir=tmp_path / "split", resume=True)
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]  # noqa: E731
+    assert strip(read_metrics(tmp_path / "split")) == strip(whole)
