@@ -165,7 +165,7 @@ class TrialFit:
                     self.novelty[i] += rate * (novel / known - self.novelty[i])
         # consecutive trials that each lean wrong, on their known pairs too, add up; any other ends the run
         leaned = (self.total > 0) & (self._known_llr > 0) & self.mature()  # a young module's runs do not count
-        self._prev_leaned = leaned
+        self._prev_leaned = (self.total > 0) & self.mature()
         if self._history.maxlen:
             self._history.append((self.total.copy(), self._counts[:, 1].copy(), self._known_llr.copy(), leaned))
         sums = [np.zeros(self.n_modules) for _ in range(3)]
