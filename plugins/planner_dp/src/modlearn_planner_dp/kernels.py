@@ -272,6 +272,28 @@ def row_q(state_rows, bounds, gdeg, g_rbar, g_succ, g_sp, gamma, V):
     return q
 
 
+@njit(cache=True)
+def rows_sorted(row_state, row_action, n_actions):
+    """Whether the rows are strictly increasing in (state, action)."""
+    for k in range(1, row_state.shape[0]):
+        if row_state[k] * n_actions + row_action[k] <= row_state[k - 1] * n_actions + row_action[k - 1]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def per_state(n_states, row_state, row_visits, state_ptr, V, unknown):
+    """The model's transitions from each state (the sum of its rows' visits), and V = ``unknown``
+    for the states with no known action."""
+    out = np.zeros(n_states, np.float64)
+    for k in range(row_state.shape[0]):
+        out[row_state[k]] += row_visits[k]
+    for s in range(n_states):
+        if state_ptr[s + 1] == state_ptr[s]:
+            V[s] = unknown
+    return out
+
+
 @njit(cache=True, fastmath=True)
 def read_once(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp):
     """Read every model array a sweep reads, once, without the V gather and the max scatter:

@@ -43,9 +43,7 @@ def sorted_rows(model: PlanningModel):
     """The model's rows sorted by (state, action) as (row_state, row_action, indptr, next_state,
     prob, reward, terminal); the model's own arrays when they are sorted already."""
     A = model.n_actions
-    key = model.row_state.astype(np.int64) * A + model.row_action
-    steps = np.diff(key)
-    if np.all(steps > 0):
+    if _kernels().rows_sorted(model.row_state, model.row_action, A):
         return (
             model.row_state,
             model.row_action,
@@ -55,6 +53,7 @@ def sorted_rows(model: PlanningModel):
             model.reward,
             model.terminal,
         )
+    key = model.row_state.astype(np.int64) * A + model.row_action
     order = np.argsort(key, kind="stable")
     if np.any(np.diff(key[order]) == 0):
         raise ValueError("DPPlanner: the model has two rows for one (state, action)")
@@ -175,7 +174,10 @@ class DPPlanner(Planner):
         t1 = time.perf_counter()
         args = cm.sweep_args()
         g, unk, V = self.gamma, self.unknown, self.V
-        V[np.diff(cm.state_ptr) == 0] = unk  # states with no known action: every action is unknown
+        visits = model.row_visits if model.row_visits is not None else np.zeros(model.n_rows)
+        # states with no known action: every action is unknown (V = unk); transitions from each state
+        state_visits = k.per_state(self.n_states, np.ascontiguousarray(model.row_state, np.int64),
+                                   np.ascontiguousarray(visits, np.float64), cm.state_ptr, V, unk)  # fmt: skip
         Vn = np.empty_like(V)
         change = np.zeros_like(V)
         cfg = self.config
@@ -210,7 +212,7 @@ class DPPlanner(Planner):
         self._state_ptr = cm.state_ptr
         self._row_action = cm.row_action
         if model.row_visits is not None:
-            self._state_visits = np.bincount(model.row_state, weights=model.row_visits, minlength=self.n_states)
+            self._state_visits = state_visits
         self._solved = True
         t2 = time.perf_counter()
         self.stats = {

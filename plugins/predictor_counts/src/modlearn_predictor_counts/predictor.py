@@ -152,9 +152,8 @@ class CountsPredictor(Predictor):
         self._ekey = np.zeros(0, np.int64)
         self._ecount = np.zeros(0, np.int64)
         self._ersum = np.zeros(0, np.float64)
-        # fast path for size-1 batches: pair key -> n(s,a); (pair key)*S + s' -> n(s,a,s') over both terminal bits
+        # fast path for size-1 batches: pair key -> n(s,a); edge key -> n(s,a,s',terminal)
         self._n_pair: dict[int, int] = {}
-        self._n_succ: dict[int, int] = {}
         self._n_edge: dict[int, int] = {}  # edge key -> n(s,a,s',terminal)
         self._reward_moments: dict[int, tuple[float, float]] = {}  # edge key -> (sum r, sum r^2)
         self._n_single: dict[int, int] = {}  # pair key -> outcomes (s', terminal) seen exactly once there
@@ -191,14 +190,13 @@ class CountsPredictor(Predictor):
         self._rkey, self._rn, _, new_rows = _merge_counts(
             self._rkey, self._rn, None, upair, pcount.astype(np.int64), None
         )
-        # dicts for the size-1 fast path (one entry per seen pair and per seen (pair, s'))
+        # dicts for the size-1 fast path (one entry per seen pair and per seen edge)
         n_pair = self._n_pair
         for k, c in zip(upair.tolist(), pcount.tolist(), strict=True):
             n_pair[k] = n_pair.get(k, 0) + c
         self._add_reward_moments(ekey, r)
-        n_succ, n_edge, single, S2 = self._n_succ, self._n_edge, self._n_single, 2 * self.n_states
+        n_edge, single, S2 = self._n_edge, self._n_single, 2 * self.n_states
         for e, c in zip(uk.tolist(), ucount.tolist(), strict=True):
-            n_succ[e >> 1] = n_succ.get(e >> 1, 0) + c
             old = n_edge.get(e, 0)
             n_edge[e] = old + c
             if old == 1 or old + c == 1:  # outcomes (s', terminal) seen exactly once, per pair (Good-Turing)
@@ -239,7 +237,7 @@ class CountsPredictor(Predictor):
 
     def _prob_small(self, s, a, s2) -> np.ndarray:
         A, S = self.n_actions, self.n_states
-        n_pair, n_succ = self._n_pair, self._n_succ
+        n_pair, n_edge = self._n_pair, self._n_edge
         out = np.empty(len(s))
         for i, (si, ai, s2i) in enumerate(zip(s, a, s2, strict=True)):
             k = si * A + ai
@@ -247,7 +245,8 @@ class CountsPredictor(Predictor):
             if n == 0:
                 out[i] = self._p_unseen
             else:
-                out[i] = self._smooth(n_succ.get(k * S + s2i, 0), n)
+                e = (k * S + s2i) * 2  # the successor over both terminal bits
+                out[i] = self._smooth(n_edge.get(e, 0) + n_edge.get(e + 1, 0), n)
         return out
 
     def _lookup(self, keys: np.ndarray, table_keys: np.ndarray, table_vals: np.ndarray) -> np.ndarray:
@@ -356,11 +355,14 @@ class CountsPredictor(Predictor):
     # --- memory ---------------------------------------------------------------------------------
 
     def nbytes(self) -> dict[str, int]:
-        """Bytes held, by part (numpy arrays exactly; the two fast-path dicts approximately)."""
+        """Bytes held, by part (numpy arrays exactly; the fast-path dicts approximately: the dict
+        itself plus 64 bytes per int entry, 150 per reward-moment entry)."""
         import sys
 
         tables = sum(x.nbytes for x in (self._rkey, self._rn, self._ekey, self._ecount, self._ersum))
-        dicts = sys.getsizeof(self._n_pair) + sys.getsizeof(self._n_succ) + 64 * (len(self._n_pair) + len(self._n_succ))
+        int_dicts = (self._n_pair, self._n_edge, self._n_single)
+        dicts = sum(sys.getsizeof(d) + 64 * len(d) for d in int_dicts)
+        dicts += sys.getsizeof(self._reward_moments) + 150 * len(self._reward_moments)
         model = 0
         if self._model is not None:
             m = self._model
@@ -503,10 +505,6 @@ class CountsPredictor(Predictor):
         )
         self._rkey, self._rn, self._ekey, self._ecount, self._ersum = rkey, rn, ekey, ecount, ersum
         self._n_pair = dict(zip(rkey.tolist(), rn.tolist(), strict=True))
-        n_succ: dict[int, int] = {}
-        for k, c in zip((ekey >> 1).tolist(), ecount.tolist(), strict=True):
-            n_succ[k] = n_succ.get(k, 0) + c
-        self._n_succ = n_succ
         self._n_edge = dict(zip(ekey.tolist(), ecount.tolist(), strict=True))
         log_key = ((arrays["log_s"] * A + arrays["log_a"]) * S + arrays["log_s2"]) * 2 + arrays["log_term"].astype(np.int64)
         self._reward_moments = {}
