@@ -178,3 +178,14 @@ def test_update_validates_inputs():
         pred.update(np.array([0]), np.array([A]), np.array([0]), np.array([0.0]), np.array([False]))
     with pytest.raises(ValueError, match="length"):
         pred.update(np.array([0, 1]), np.array([0]), np.array([0]), np.array([0.0]), np.array([False]))
+
+
+def test_transition_prob_scores_the_ending_too():
+    pred = make()
+    n = 60
+    pred.update(np.full(n, 2), np.full(n, 1), np.full(n, 5), np.ones(n), np.ones(n, bool))  # always ends
+    one = np.array([2]), np.array([1]), np.array([5])
+    ends = pred.transition_prob(*one, np.array([True]))[0]
+    goes_on = pred.transition_prob(*one, np.array([False]))[0]
+    assert 0 < goes_on < ends <= pred.prob(*one)[0] + 1e-12  # the ending splits P(s')
+    assert goes_on < 0.05 < 0.5 < ends

@@ -150,6 +150,7 @@ class NeuralPredictor(Predictor):
         self._n = 0
         self._n_pair: dict[int, int] = {}
         self._n_succ: dict[int, int] = {}
+        self._n_edge: dict[int, int] = {}  # ((s*A+a)*S+s')*2+terminal -> count
         self._updates = 0
         self._last_trained = 0  # log length at the last training round
         self._train_steps = 0
@@ -179,16 +180,18 @@ class NeuralPredictor(Predictor):
         for k, v in zip(_LOG_COLS, (s, a, s2, r, t), strict=True):
             self._log[k] = np.concatenate([self._log[k], v.astype(self._log[k].dtype)])
         self._n += len(s)
-        self._count(s, a, s2)
+        self._count(s, a, s2, t)
         self._model = None
 
-    def _count(self, s, a, s2) -> None:
+    def _count(self, s, a, s2, t) -> None:
         pair = s * self.n_actions + a
-        n_pair, n_succ, S = self._n_pair, self._n_succ, self.n_states
+        n_pair, n_succ, n_edge, S = self._n_pair, self._n_succ, self._n_edge, self.n_states
         for k, c in zip(*np.unique(pair, return_counts=True), strict=True):
             n_pair[int(k)] = n_pair.get(int(k), 0) + int(c)
         for k, c in zip(*np.unique(pair * S + s2, return_counts=True), strict=True):
             n_succ[int(k)] = n_succ.get(int(k), 0) + int(c)
+        for k, c in zip(*np.unique((pair * S + s2) * 2 + np.asarray(t, np.int64), return_counts=True), strict=True):
+            n_edge[int(k)] = n_edge.get(int(k), 0) + int(c)
 
     def train(self, steps: int | None = None) -> int:
         """One training round on the stored experience; returns the gradient steps taken."""
@@ -224,6 +227,7 @@ class NeuralPredictor(Predictor):
         self._w_body = [(w[f"body.{j}.weight"].T.copy(), w[f"body.{j}.bias"]) for j in range(self.config.layers)]
         self._w_head = (w["head.weight"].T.copy(), w["head.bias"])
         self._cache: dict[int, tuple] = {}
+        self._term_cache: dict[int, float] = {}  # (s*A+a) -> the network's P(terminal | s, a)
         self._model: PlanningModel | None = None
 
     @property
@@ -272,9 +276,10 @@ class NeuralPredictor(Predictor):
         tab = self._cache.get(key)
         if tab is None:
             A = self.n_actions
-            logp, _, _, _ = self._forward(np.array([key // A]), np.array([key % A]))
+            logp, log_term, _, _ = self._forward(np.array([key // A]), np.array([key % A]))
             tab = [np.exp(lp[0]).tolist() for lp in logp]
             self._cache[key] = tab
+            self._term_cache[key] = math.exp(float(log_term[0]))
         return tab
 
     # --- the gate's view ------------------------------------------------------------------------
@@ -319,6 +324,28 @@ class NeuralPredictor(Predictor):
         n = np.array([n_pair.get(k, 0) for k in keys], np.float64)
         c = np.array([n_succ.get(k * S + j, 0) for k, j in zip(keys, s2.tolist(), strict=True)], np.float64)
         return np.maximum((c + m * q) / (n + m), _TINY)
+
+    def transition_prob(self, state, action, next_state, terminal, reward=None) -> np.ndarray:
+        """P(s', terminal | s, a) with the network as base measure of the counts' posterior:
+        (n(s,a,s',t) + m q(s'|s,a) q(t|s,a)) / (n(s,a) + m). The reward is not scored (the
+        network predicts expected rewards, not their spread)."""
+        A, S, m = self.n_actions, self.n_states, self.config.prior_mass
+        out = []
+        for si, ai, s2i, ti in zip(*(np.asarray(x).ravel().tolist() for x in (state, action, next_state, terminal)),
+                                   strict=True):  # fmt: skip
+            k = si * A + ai
+            q = 1.0
+            for tab, col in zip(self._tables(k), self._gidx_cols, strict=True):
+                q *= tab[col[s2i]]
+            p_term = self._term_cache[k]
+            q *= p_term if ti else 1.0 - p_term
+            if self.config.combine == "network":
+                out.append(max(q, _TINY))
+                continue
+            n = self._n_pair.get(k, 0)
+            c = self._n_edge.get((k * S + s2i) * 2 + int(ti), 0) if n else 0
+            out.append(max((c + m * q) / (n + m), _TINY))
+        return np.array(out, dtype=float)
 
     def visits(self, state, action) -> np.ndarray:
         if len(state) == 1:
