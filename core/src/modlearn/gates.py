@@ -45,12 +45,6 @@ class FitConfig(ComponentConfig):
         lt=1,
         description="a wrong module's trials end with this share less of the reward its trials usually end with",
     )
-    outcome_alarm: float = Field(
-        6.0,
-        gt=0,
-        description="final-reward LLR over consecutive trials that each ended worse than usual at which the "
-        "outcomes alone condemn a module (e.g. 3 failures in a row of a module that usually succeeds 95%)",
-    )
     run_trials: int = Field(
         1,
         ge=1,
@@ -93,9 +87,6 @@ class TrialFit:
         self.coverage: list[float] = []
         self.outcome: list[float] = []  # per module: mean final reward (clipped to [0, 1]) of its trials
         self._final: float | None = None  # this trial's final reward, once it ended
-        self._outcome_llr = np.zeros(0)  # per module: this trial's final-reward part of the LLR
-        self.outcome_run = np.zeros(0)  # per module: that part summed over the run of trials before
-        # this one that each ended worse than the module's trials usually do
         self.novelty: list[float] = []
         self.n_learned: list[int] = []
         self.trials_selected: list[int] = []
@@ -129,8 +120,6 @@ class TrialFit:
         self._run_known = np.append(self._run_known, 0.0)
         self._run_known_llr = np.append(self._run_known_llr, 0.0)
         self._prev_leaned = np.append(self._prev_leaned, False)
-        self._outcome_llr = np.append(self._outcome_llr, 0.0)
-        self.outcome_run = np.append(self.outcome_run, 0.0)
         for i, past in enumerate(self._history):
             self._history[i] = tuple(np.append(x, np.zeros(1, x.dtype)) for x in past)
         self._steps_selected = np.append(self._steps_selected, 0)
@@ -139,7 +128,7 @@ class TrialFit:
         """Per module, the LLR (wrong : right) of this trial plus that of the unbroken run of trials
         before it that each leaned wrong. The opponent keeps a policy for many trials, so the
         evidence of short trials adds up."""
-        return self.cusum + self.total + self.outcome_run
+        return self.cusum + self.total
 
     def wrong(self, threshold: float) -> np.ndarray:
         """Modules shown to be wrong: the accumulated LLR (:meth:`evidence`) passes ``threshold``,
@@ -151,10 +140,7 @@ class TrialFit:
         """Modules for which the known pairs themselves say "wrong" (see class doc), over this
         trial and the run of wrong-leaning trials before it."""
         known = self._run_known + self._counts[:, 1]
-        by_pairs = (known >= self.c.min_known) & (self._run_known_llr + self._known_llr > 0)
-        # ... or the trials keep ending worse than the module's usually do (not state novelty either)
-        by_outcome = self.outcome_run + self._outcome_llr > self.c.outcome_alarm
-        return by_pairs | by_outcome
+        return (known >= self.c.min_known) & (self._run_known_llr + self._known_llr > 0)
 
     def mature(self) -> np.ndarray:
         return np.array(self.trials_selected) >= self.c.min_trials
@@ -189,9 +175,6 @@ class TrialFit:
             for acc, x in zip(sums, past[:3], strict=False):
                 acc += np.where(unbroken, x, 0.0)
         self.cusum, self._run_known, self._run_known_llr = sums
-        ended_worse = (self._outcome_llr > 0) & self.mature()
-        self.outcome_run = np.where(ended_worse, self.outcome_run + self._outcome_llr, 0.0)
-        self._outcome_llr[:] = 0
         self._counts[:] = 0
         self._known_llr[:] = 0
         self.total[:] = 0
@@ -236,9 +219,7 @@ class TrialFit:
             rho = float(np.clip(self.outcome[i], 0.02, 0.98))
             rho_w = rho * (1 - c.outcome_drop)
             r = self._final
-            part = r * np.log(rho_w / rho) + (1 - r) * np.log((1 - rho_w) / (1 - rho))
-            out[i] += part
-            self._outcome_llr[i] += part
+            out[i] += r * np.log(rho_w / rho) + (1 - r) * np.log((1 - rho_w) / (1 - rho))
         self.total += out
         self._counts += np.stack([counted, counted & known, counted & novel], axis=1)
         return out
@@ -247,7 +228,7 @@ class TrialFit:
         return {"coverage": self.coverage, "novelty": self.novelty, "outcome": self.outcome, "n_learned": self.n_learned,
                 "trials_selected": self.trials_selected,
                 "history": [[x.tolist() for x in past] for past in self._history],
-                "prev_leaned": self._prev_leaned.tolist(), "outcome_run": self.outcome_run.tolist()}  # fmt: skip
+                "prev_leaned": self._prev_leaned.tolist()}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         for key in ("coverage", "novelty", "n_learned", "trials_selected"):
@@ -258,8 +239,6 @@ class TrialFit:
         self.total = np.zeros(self.n_modules)
         self._history.clear()
         self._prev_leaned = np.array(state.get("prev_leaned", [False] * self.n_modules), dtype=bool)
-        self.outcome_run = np.array(state.get("outcome_run", [0.0] * self.n_modules), dtype=float)
-        self._outcome_llr = np.zeros(self.n_modules)
         for past in state.get("history", []):
             self._history.append((*(np.array(x, dtype=float) for x in past[:3]), np.array(past[3], dtype=bool)))
         sums = [np.zeros(self.n_modules) for _ in range(3)]
