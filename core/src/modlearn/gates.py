@@ -168,19 +168,24 @@ class TrialFit:
         self._prev_leaned = (self.total > 0) & self.mature()
         if self._history.maxlen:
             self._history.append((self.total.copy(), self._counts[:, 1].copy(), self._known_llr.copy(), leaned))
-        sums = [np.zeros(self.n_modules) for _ in range(3)]
-        unbroken = np.ones(self.n_modules, bool)
-        for past in reversed(self._history):  # the trailing run of trials that leaned wrong
-            unbroken &= past[3]
-            for acc, x in zip(sums, past[:3], strict=False):
-                acc += np.where(unbroken, x, 0.0)
-        self.cusum, self._run_known, self._run_known_llr = sums
+        self._sum_trailing_run()
         self._counts[:] = 0
         self._known_llr[:] = 0
         self.total[:] = 0
         self._steps_selected[:] = 0
         self._novel_seen.clear()
         self._final = None
+
+    def _sum_trailing_run(self) -> None:
+        """cusum, _run_known, _run_known_llr: the sums over the trailing run of trials in the history
+        that each leaned wrong, per module."""
+        sums = [np.zeros(self.n_modules) for _ in range(3)]
+        unbroken = np.ones(self.n_modules, bool)
+        for past in reversed(self._history):
+            unbroken &= past[3]
+            for acc, x in zip(sums, past[:3], strict=False):
+                acc += np.where(unbroken, x, 0.0)
+        self.cusum, self._run_known, self._run_known_llr = sums
 
     def note_selected(self, i: int) -> None:
         self._steps_selected[i] += 1
@@ -241,13 +246,7 @@ class TrialFit:
         self._prev_leaned = np.array(state.get("prev_leaned", [False] * self.n_modules), dtype=bool)
         for past in state.get("history", []):
             self._history.append((*(np.array(x, dtype=float) for x in past[:3]), np.array(past[3], dtype=bool)))
-        sums = [np.zeros(self.n_modules) for _ in range(3)]
-        unbroken = np.ones(self.n_modules, bool)
-        for past in reversed(self._history):
-            unbroken &= past[3]
-            for acc, x in zip(sums, past[:3], strict=False):
-                acc += np.where(unbroken, x, 0.0)
-        self.cusum, self._run_known, self._run_known_llr = sums
+        self._sum_trailing_run()
         self._steps_selected = np.zeros(self.n_modules)
 
 
