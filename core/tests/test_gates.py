@@ -1,5 +1,5 @@
 """The built-in gates' evidence: module likelihoods, the fit test, trial outcomes, and the agent's
-mixture acting and trial-level assignment."""
+mixture acting, trial-level assignment and the opening."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,7 @@ import yaml
 from conftest import TOY_CONFIG
 from modlearn.config import validate_config
 from modlearn.gates import BayesGate, FitConfig, PaperGate, TrialFit, module_likelihood
-from modlearn.interfaces import GateInput
+from modlearn.interfaces import GateDecision, GateInput
 from modlearn.learner import ModularAgent
 from modlearn.training import read_metrics, train
 
@@ -137,7 +137,72 @@ def test_trial_assignment_gives_the_whole_trial_to_the_final_module(toy_registry
     assert agent.modules[1].predictor.n_transitions == 2 and agent.modules[0].predictor.n_transitions == 0
 
 
-@pytest.mark.parametrize("agent_changes", [{"act": "mixture"}, {"assign_experience": "trial"}])
+def test_opening_holds_its_action_until_the_state_changes(toy_registry):
+    cfg = _toy_cfg(toy_registry, opening={"action": 0, "max_steps": 3})
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    agent.modules[0].planner.config.__dict__["epsilon"] = 0.0
+    agent.modules[0].planner.q[2] = [0.0, 1.0]
+    agent.begin_trial(0)
+    assert agent.act(2) == 0
+    agent.observe(2, 0, 2, 0.0, False)  # nothing moved: still looking
+    assert agent.act(2) == 0
+    res = agent.observe(2, 0, 3, 0.0, False)  # the world changed: the gate has seen it, the module acts
+    assert res.selected == 0 and [p[:3] for p in agent.modules[0].pending] == [(2, 0, 2), (2, 0, 3)]
+    assert agent.act(2) == 1
+    agent.begin_trial(1)
+    for _ in range(3):  # at most max_steps
+        assert agent.act(2) == 0
+        agent.observe(2, 0, 2, 0.0, False)
+    assert agent.act(2) == 1
+
+
+def test_opening_action_outside_the_action_space_is_a_clear_error(toy_registry):
+    cfg = _toy_cfg(toy_registry, opening={"action": 5})
+    with pytest.raises(ValueError, match=r"agent.opening.action: 5 .*range\(2\)"):
+        ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+
+
+def test_doubtful_trials_are_held_back_until_a_trial_decides(toy_registry, tmp_path):
+    cfg = _toy_cfg(toy_registry, new_module={"feed_steps": 0, "feed_trials": 0, "hold_doubtful": 2})
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    model = agent.modules[0].predictor
+    doubt = [True]
+    agent.gate.in_doubt = lambda: np.array(doubt)
+
+    def trial(t, s):
+        agent.begin_trial(t)
+        agent.observe(s, 1, s + 1, 0.0, False)
+        return agent.end_trial()
+
+    assert trial(0, 0) == [] and model.n_transitions == 0  # in doubt: held
+    assert trial(1, 1) == [] and model.n_transitions == 0  # two held
+    assert trial(2, 2) == [0] and model.n_transitions == 1  # beyond two: the oldest goes in
+    agent.save(tmp_path)
+    again = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    again.load(tmp_path)
+    assert again.modules[0].held == agent.modules[0].held == [[(1, 1, 2, 0.0, False)], [(2, 1, 3, 0.0, False)]]
+    doubt[0] = False
+    assert trial(3, 3) == [0] and model.n_transitions == 4  # a trial that looks right lets them in
+    assert agent.modules[0].held == []
+
+
+def test_held_trials_go_to_the_module_that_is_added(toy_registry):
+    cfg = _toy_cfg(toy_registry, new_module={"feed_steps": 0, "feed_trials": 0, "hold_doubtful": 1})
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    agent.gate.in_doubt = lambda: np.array([True])
+    agent.begin_trial(0)
+    agent.observe(0, 1, 1, 0.0, False)
+    agent.end_trial()
+    agent.begin_trial(1)
+    agent.gate.step = lambda obs: GateDecision(0, True, None)
+    res = agent.observe(1, 0, 0, 0.0, False)
+    assert res.added_module and agent.n_modules == 2
+    agent.end_trial()
+    assert agent.modules[0].predictor.n_transitions == 0
+    assert agent.modules[1].predictor.n_transitions == 2  # the held trial and the alarming step
+
+
+@pytest.mark.parametrize("agent_changes", [{"act": "mixture"}, {"assign_experience": "trial"}, {"opening": {"action": 0}}])
 def test_bayes_runs_with_the_agent_options_resume_exactly(toy_registry, tmp_path, agent_changes):
     cfg = _toy_cfg(toy_registry, gate={"kind": "bayes", "min_trials": 5}, **agent_changes)
     whole = read_metrics(train(cfg, run_dir=tmp_path / "whole").directory)

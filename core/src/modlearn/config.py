@@ -51,6 +51,25 @@ class NewModuleConfig(_Strict):
         description="... and for the whole of this many following trials, so that its model can compete "
         "with the older, more experienced ones before the gate chooses again",
     )
+    hold_doubtful: int = Field(
+        0,
+        ge=0,
+        description="up to this many consecutive trials that put their module in doubt (Gate.in_doubt) stay out "
+        "of its model until a trial decides: into it when a trial looks right (or the oldest, beyond this many), "
+        "to the new module if one is added; 0: every trial goes in at once",
+    )
+
+
+class OpeningConfig(_Strict):
+    """Look before acting: at a trial's start the agent holds one action (a stop) until the world
+    changes, so that the gate has seen the opponent move before any module's policy acts."""
+
+    action: int | None = Field(
+        None, ge=0, description="the action held at the start of each trial; null: no opening (section 3's agent)"
+    )
+    max_steps: int = Field(
+        6, ge=1, description="the opening ends at the first step that changes the state, or after this many"
+    )
 
 
 class RunConfig(_Strict):
@@ -90,6 +109,7 @@ def experiment_model(registry: Registry) -> type[BaseModel]:
                 "the trial's end all of its transitions go to the module the gate then selects",
             ),
         ),
+        opening=(OpeningConfig, OpeningConfig()),
         predictor=(_slot_union(registry, "predictor"), ...),
         planner=(_slot_union(registry, "planner"), ...),
         gate=(_slot_union(registry, "gate"), ...),

@@ -18,6 +18,9 @@ from modlearn.plugins import get_plugins
 from modlearn.training import read_metrics, train
 
 MONO = {"agent": {"max_modules": 1, "new_module": {"enabled": False}}}
+#: the ``*_opening`` conditions hold the passing task's stop (modlearn_sim_pymunk.spaces: 13 = (0, 0, 0))
+#: at each trial's start until the state changes (``agent.opening``), so the blocker shows its side first
+OPENING = {"agent": {"opening": {"action": 13}}}
 
 
 def _no_schedule(base: dict[str, Any]) -> dict[str, Any]:
@@ -41,6 +44,9 @@ FIG7_CONDITIONS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "mono_nosched": lambda base: _merge(_no_schedule(base), MONO),
     "oracle_sched": lambda base: {"agent": {"gate": {"kind": "oracle"}}},
     "oracle_step_sched": lambda base: {"agent": {"gate": {"kind": "oracle", "before_first_action": False}}},
+    "multi_sched_opening": lambda base: OPENING,
+    "mono_sched_opening": lambda base: _merge(MONO, OPENING),
+    "oracle_sched_opening": lambda base: _merge(OPENING, {"agent": {"gate": {"kind": "oracle"}}}),
     "multi_sched_bayes": lambda base: {"agent": {"gate": {"kind": "bayes"}}},
     "multi_nosched_bayes": lambda base: _merge(_no_schedule(base), {"agent": {"gate": {"kind": "bayes"}}}),
 }

@@ -145,6 +145,11 @@ class TrialFit:
     def mature(self) -> np.ndarray:
         return np.array(self.trials_selected) >= self.c.min_trials
 
+    def in_doubt(self) -> np.ndarray:
+        """Per module, before :meth:`end_trial`: this trial leaned wrong (what the alarm asks of
+        the trial before it)."""
+        return (self.total > 0) & self.mature()
+
     def end_trial(self, learn: bool) -> None:
         """Close the trial: the module selected most in it learns its baseline from it (if
         ``learn``, i.e. nobody found that every module was wrong, and the trial looked right)."""
@@ -165,7 +170,7 @@ class TrialFit:
                     self.novelty[i] += rate * (novel / known - self.novelty[i])
         # consecutive trials that each lean wrong, on their known pairs too, add up; any other ends the run
         leaned = (self.total > 0) & (self._known_llr > 0) & self.mature()  # a young module's runs do not count
-        self._prev_leaned = (self.total > 0) & self.mature()
+        self._prev_leaned = self.in_doubt()
         if self._history.maxlen:
             self._history.append((self.total.copy(), self._counts[:, 1].copy(), self._known_llr.copy(), leaned))
         self._sum_trailing_run()
@@ -313,6 +318,9 @@ class PaperGate(Gate):
 
     def current(self) -> int:
         return self._selected
+
+    def in_doubt(self) -> np.ndarray | None:
+        return None if self._alarmed else self._fit.in_doubt()
 
     def step(self, observation: GateInput) -> GateDecision:
         c = self.config
@@ -468,6 +476,9 @@ class BayesGate(Gate):
 
     def current(self) -> int:
         return self._selected
+
+    def in_doubt(self) -> np.ndarray | None:
+        return None if self._alarmed else self._fit.in_doubt()
 
     def weights(self) -> np.ndarray | None:
         if self.n_modules == 0:

@@ -364,6 +364,13 @@ class Gate(Component, ABC):
         that acts on a mixture of the modules' values; ``None`` (the default) if it has none."""
         return None
 
+    def in_doubt(self) -> np.ndarray | None:
+        """At a trial's end (before the next :meth:`begin_trial`): per module, whether the trial
+        put it in doubt (its transitions looked like another situation's, but not yet enough to
+        add a module). The agent then holds that trial's experience back from the module until
+        the next trial decides. ``None`` (the default): never in doubt."""
+        return None
+
     def observe_truth(self, opponent_policy: str | None) -> None:
         """Ground truth at a trial's start (the other agent's policy), called right after
         :meth:`begin_trial`. Only the oracle baseline uses it; a learning gate ignores it."""

@@ -31,6 +31,7 @@ class Module:
     predictor: Predictor
     planner: Planner
     pending: list[tuple[int, int, int, float, bool]] = field(default_factory=list)
+    held: list[list[tuple[int, int, int, float, bool]]] = field(default_factory=list)  # trials in doubt
     steps_selected: int = 0
     seconds: dict[str, float] = field(default_factory=lambda: {"update": 0.0, "plan": 0.0})
 
@@ -72,6 +73,9 @@ class ModularAgent:
         self.cfg = cfg
         self.registry = registry
         self.n_states, self.n_actions, self.seed = n_states, n_actions, seed
+        if cfg.opening.action is not None and not cfg.opening.action < n_actions:
+            raise ValueError(f"agent.opening.action: {cfg.opening.action} is not an action of this environment "
+                             f"(range({n_actions}))")  # fmt: skip
         self.gate: Gate = registry.build(cfg.gate, "gate", seed=seed)
         self.modules: list[Module] = []
         self.active = 0
@@ -82,6 +86,7 @@ class ModularAgent:
         self._window: deque[tuple[int, int]] = deque(maxlen=int(getattr(cfg.gate, "window", 10)))
         self._trial = 0
         self._added_in_trial = False
+        self.opening_left = 0  # steps of the trial's opening still to come
         self.add_module()
 
     # --- modules -----------------------------------------------------------------------------
@@ -111,6 +116,7 @@ class ModularAgent:
         self.gate.observe_truth(opponent)
         self._window.clear()
         self._added_in_trial = False
+        self.opening_left = self.cfg.opening.max_steps if self.cfg.opening.action is not None else 0
         for i, m in enumerate(self.modules):
             self._reseed(m.planner, derive_seed(self.seed, trial, i, 3))
         self._feed_trial = self.feed_trials_left > 0 and self.learning
@@ -132,7 +138,10 @@ class ModularAgent:
 
     def act(self, state: int, *, explore: bool = True) -> int:
         """The action for ``state`` (``explore``: with the planner's exploration): the selected
-        module's, or with ``act: mixture`` the best under the gate's belief over the modules."""
+        module's, or with ``act: mixture`` the best under the gate's belief over the modules; in
+        the trial's opening, the opening action."""
+        if self.opening_left > 0:
+            return int(self.cfg.opening.action)
         planner = self.modules[self.active].planner
         weights = self.gate.weights() if self.cfg.act == "mixture" and not self._feeding else None
         if weights is None or self.n_modules == 1:
@@ -154,6 +163,8 @@ class ModularAgent:
         probs = np.array([float(m.predictor.transition_prob(s, a, s2, t, r)[0]) for m in self.modules])
         visits = np.array([float(m.predictor.visits(s, a)[0]) for m in self.modules])
         novelty = np.array([float(m.predictor.novelty(s, a)[0]) for m in self.modules])
+        if self.opening_left > 0:
+            self.opening_left = 0 if next_state != state or terminal else self.opening_left - 1
         decision = self.gate.step(GateInput(prob=probs, visits=visits, opponent_policy=opponent, novelty=novelty,
                                             transition=(int(state), int(action), int(next_state)),
                                             reward=float(reward), terminal=bool(terminal)))  # fmt: skip
@@ -169,6 +180,7 @@ class ModularAgent:
                 self.feed_left = nm.feed_steps
                 self.feed_trials_left = nm.feed_trials
                 added = self._added_in_trial = True
+                self._hand_over_held(selected)
                 self._hand_over_window(selected)
         if self.learning:
             self.modules[selected].pending.append((int(state), int(action), int(next_state), float(reward), bool(terminal)))
@@ -192,17 +204,40 @@ class ModularAgent:
                     self.modules[new].pending.insert(0, pend.pop(idx))
         self._window.clear()
 
+    def _hand_over_held(self, new: int) -> None:
+        """Trials held back in doubt were the new situation's first: they go to the new module."""
+        for i, m in enumerate(self.modules):
+            for trial in m.held if i != new else ():
+                self.modules[new].pending[:0] = trial
+            if i != new:
+                m.held = []
+
     def end_trial(self) -> list[int]:
         """Update each module that got experience and re-plan; return their indices.
 
         With ``assign_experience: trial`` the trial's transitions first all go to the module the
-        gate selects at its end (not in a trial in which a module was added or fed)."""
-        if self.cfg.assign_experience == "trial" and not self._feeding and not self._added_in_trial:
+        gate selects at its end (not in a trial in which a module was added or fed). With
+        ``new_module.hold_doubtful`` = k, a module the trial put in doubt (:meth:`Gate.in_doubt`)
+        keeps it back, with up to k - 1 doubtful trials before it; a trial that looks right lets the
+        held ones in."""
+        regular = self.learning and not self._feeding and not self._added_in_trial
+        if self.cfg.assign_experience == "trial" and regular:
             owner = self.modules[self.gate.current()]
             for m in self.modules:
                 if m is not owner and m.pending:
                     owner.pending.extend(m.pending)
                     m.pending.clear()
+        keep = self.cfg.new_module.hold_doubtful
+        doubt = self.gate.in_doubt() if keep and regular else None
+        for i, m in enumerate(self.modules if self.learning else ()):
+            if doubt is not None and i < len(doubt) and doubt[i] and m.pending:
+                m.held.append(m.pending)
+                m.pending = []
+                while len(m.held) > keep:
+                    m.pending.extend(m.held.pop(0))
+            else:
+                m.pending[:0] = [t for trial in m.held for t in trial]
+                m.held = []
         return [i for i, m in enumerate(self.modules) if m.flush()]
 
     # --- checkpoints -------------------------------------------------------------------------
@@ -224,6 +259,7 @@ class ModularAgent:
             "feed_trials_left": self.feed_trials_left,
             "active": self.active,
             "steps_selected": [m.steps_selected for m in self.modules],
+            "held": [[[list(t) for t in trial] for trial in m.held] for m in self.modules],
             "gate": self.gate.state_dict(),
             "predictor_kind": self.cfg.predictor.kind,
         }
@@ -248,6 +284,8 @@ class ModularAgent:
         for i, m in enumerate(self.modules):
             m.predictor = pred_cls.load(folder / f"module{i}.predictor")
             m.steps_selected = int(state["steps_selected"][i])
+            held = state.get("held", [[]] * self.n_modules)[i]
+            m.held = [[(int(s), int(a), int(s2), float(r), bool(t)) for s, a, s2, r, t in trial] for trial in held]
             saved = folder / f"module{i}.planner"
             if saved.exists():
                 m.planner.load_state(saved)

@@ -277,6 +277,9 @@ def check_gate(make: Callable[[], Gate], *, steps: int = 60) -> None:
         raise _fail(gate, "after many steps where module 1 predicts far better, module 1 must be selected")
     if decision.all_bad:
         raise _fail(gate, "all_bad must be False while one module predicts well")
+    doubt = gate.in_doubt()
+    if doubt is not None and (np.asarray(doubt).shape != (2,) or np.asarray(doubt).dtype != bool):
+        raise _fail(gate, "in_doubt() must be None or one bool per module")
     if np.asarray(decision.signal).shape != (2,):
         raise _fail(gate, "signal must have one entry per module")
 
