@@ -9,6 +9,9 @@ agent:
   new_module:
     enabled: true
     feed_steps: 60
+    hold_doubtful: 3   # trials that put their module in doubt stay out of its model until a trial decides
+  opening:
+    action: 13         # hold (0, 0, 0) at each trial's start until the state changes: see the blocker first
   predictor:
     kind: counts
   planner:

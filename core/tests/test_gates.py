@@ -186,6 +186,16 @@ def test_doubtful_trials_are_held_back_until_a_trial_decides(toy_registry, tmp_p
     assert agent.modules[0].held == []
 
 
+@pytest.mark.parametrize("changes", [{"new_module": {"enabled": False, "hold_doubtful": 2}},
+                                     {"max_modules": 1, "new_module": {"hold_doubtful": 2}}])  # fmt: skip
+def test_nothing_is_held_when_no_module_can_be_added(toy_registry, changes):
+    agent = ModularAgent(_toy_cfg(toy_registry, **changes).agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    agent.gate.in_doubt = lambda: np.array([True])
+    agent.begin_trial(0)
+    agent.observe(0, 1, 1, 0.0, False)
+    assert agent.end_trial() == [0] and agent.modules[0].held == []
+
+
 def test_held_trials_go_to_the_module_that_is_added(toy_registry):
     cfg = _toy_cfg(toy_registry, new_module={"feed_steps": 0, "feed_trials": 0, "hold_doubtful": 1})
     agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)

@@ -129,10 +129,11 @@ app.add_typer(experiment_app, name="experiment")
 def fig7_command(
     config: Annotated[Path, typer.Option("--config", help="base config")] = Path("examples/passing.yaml"),
     seeds: Annotated[int, typer.Option(help="seeds per condition")] = 10,
+    first_seed: Annotated[int, typer.Option(help="the first seed (seeds first .. first + N - 1)")] = 0,
     output: Annotated[Path, typer.Option("--out", help="output folder")] = Path("runs/fig7"),
     conditions: Annotated[str, typer.Option(help="comma list of conditions")] = (
         "multi_sched,mono_sched,multi_nosched,mono_nosched,oracle_sched,oracle_step_sched,multi_sched_bayes,"
-        "multi_nosched_bayes"
+        "multi_nosched_bayes,multi_sched_noopening,mono_sched_noopening,oracle_sched_noopening"
     ),
     workers: Annotated[int, typer.Option(help="parallel processes")] = os.cpu_count() or 1,
     executor: Annotated[str, typer.Option(help="local or ray (RAY_ADDRESS or --ray-address)")] = "local",
@@ -157,7 +158,7 @@ def fig7_command(
         task = prog.add_task("runs", total=total)
         try:
             summary = fig7(base, output, seeds=seeds, conditions=names, workers=workers, executor=executor,
-                           on_done=lambda _: prog.advance(task))  # fmt: skip
+                           on_done=lambda _: prog.advance(task), first_seed=first_seed)  # fmt: skip
         except ValueError as exc:
             fail(f"error: {exc}")
     for name, c in summary["conditions"].items():

@@ -18,9 +18,9 @@ from modlearn.plugins import get_plugins
 from modlearn.training import read_metrics, train
 
 MONO = {"agent": {"max_modules": 1, "new_module": {"enabled": False}}}
-#: the ``*_opening`` conditions hold the passing task's stop (modlearn_sim_pymunk.spaces: 13 = (0, 0, 0))
-#: at each trial's start until the state changes (``agent.opening``), so the blocker shows its side first
-OPENING = {"agent": {"opening": {"action": 13}}}
+#: the ``*_noopening`` conditions: section 3's agent as written, acting from a trial's first step and
+#: putting every trial into its module's model at once
+NO_OPENING = {"agent": {"opening": {"action": None}, "new_module": {"hold_doubtful": 0}}}
 
 
 def _no_schedule(base: dict[str, Any]) -> dict[str, Any]:
@@ -44,9 +44,9 @@ FIG7_CONDITIONS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "mono_nosched": lambda base: _merge(_no_schedule(base), MONO),
     "oracle_sched": lambda base: {"agent": {"gate": {"kind": "oracle"}}},
     "oracle_step_sched": lambda base: {"agent": {"gate": {"kind": "oracle", "before_first_action": False}}},
-    "multi_sched_opening": lambda base: OPENING,
-    "mono_sched_opening": lambda base: _merge(MONO, OPENING),
-    "oracle_sched_opening": lambda base: _merge(OPENING, {"agent": {"gate": {"kind": "oracle"}}}),
+    "multi_sched_noopening": lambda base: NO_OPENING,
+    "mono_sched_noopening": lambda base: _merge(NO_OPENING, MONO),
+    "oracle_sched_noopening": lambda base: _merge(NO_OPENING, {"agent": {"gate": {"kind": "oracle"}}}),
     "multi_sched_bayes": lambda base: {"agent": {"gate": {"kind": "bayes"}}},
     "multi_nosched_bayes": lambda base: _merge(_no_schedule(base), {"agent": {"gate": {"kind": "bayes"}}}),
 }
@@ -172,15 +172,17 @@ def plot_curves(groups: dict[str, list[Path]], path: Path, *, window: int = 50, 
 
 
 def fig7(base: dict[str, Any], out: Path, *, seeds: int, conditions: list[str], workers: int,
-         executor: str = "local", on_done: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
-    """Run the conditions x seeds, write ``out/summary.json`` and ``out/fig7.png``."""
+         executor: str = "local", on_done: Callable[[str], None] | None = None,
+         first_seed: int = 0) -> dict[str, Any]:  # fmt: skip
+    """Run the conditions x seeds ``first_seed .. first_seed + seeds - 1``, write ``out/summary.json``
+    and ``out/fig7.png``."""
     out.mkdir(parents=True, exist_ok=True)
     plugins = get_plugins()
     jobs, groups = [], {}
     for cond in conditions:
         if cond not in FIG7_CONDITIONS:
             raise ValueError(f"unknown condition '{cond}'; known: {', '.join(FIG7_CONDITIONS)}")
-        for seed in range(seeds):
+        for seed in range(first_seed, first_seed + seeds):
             data = condition_config(base, cond, seed, out)
             validate_config(data, plugins.registry, source=f"condition {cond}")
             run_dir = out / cond / f"seed{seed}"
@@ -194,6 +196,7 @@ def fig7(base: dict[str, Any], out: Path, *, seeds: int, conditions: list[str], 
     window = int(base.get("agent", {}).get("gate", {}).get("window", 10))
     summary = {
         "seeds": seeds,
+        "first_seed": first_seed,
         "base_config": base,
         "conditions": {c: summarize_condition(d, window) for c, d in groups.items()},
     }

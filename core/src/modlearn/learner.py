@@ -227,7 +227,8 @@ class ModularAgent:
                 if m is not owner and m.pending:
                     owner.pending.extend(m.pending)
                     m.pending.clear()
-        keep = self.cfg.new_module.hold_doubtful
+        nm = self.cfg.new_module
+        keep = nm.hold_doubtful if nm.enabled and self.n_modules < self.cfg.max_modules else 0
         doubt = self.gate.in_doubt() if keep and regular else None
         for i, m in enumerate(self.modules if self.learning else ()):
             if doubt is not None and i < len(doubt) and doubt[i] and m.pending:
