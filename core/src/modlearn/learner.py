@@ -5,6 +5,12 @@ transition just observed, the gate selects one module, the transition is stored 
 and the selected module's policy acts. When the gate says every module predicts badly, a module is
 added and fed the sensory-motor data for a while (section 3.4). Models are updated and re-planned
 at the end of each trial.
+
+Two options go beyond the paper (both off by default): an *opening* (``agent.opening``) holds one
+action at a trial's start until the state changes, so that the gate has seen the other agent move
+before any module acts; and trials that put their module in doubt (:meth:`Gate.in_doubt`) can be
+held out of its model (``agent.new_module.hold_doubtful``) until a trial decides, so that the first
+trials of a new situation neither teach the old module nor stop surprising it.
 """
 
 from __future__ import annotations
