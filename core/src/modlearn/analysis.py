@@ -67,6 +67,37 @@ def selection_accuracy(records: list[dict[str, Any]], skip_steps: int, mapping: 
     return hit / total if total else None
 
 
+def trial_modules(records: list[dict[str, Any]]) -> list[int]:
+    """Per trial, the module selected for most of its steps."""
+    out = []
+    for r in records:
+        steps: Counter = Counter()
+        for m, n in r["selected"]:
+            steps[m] += n
+        out.append(steps.most_common(1)[0][0] if steps else -1)
+    return out
+
+
+def trial_selection(records: list[dict[str, Any]]) -> tuple[float | None, bool | None]:
+    """Per trial rather than per step: (the fraction of trials whose main module (:func:`trial_modules`)
+    maps to the true opponent, each module mapped to the opponent it was the main module for most
+    often; whether every opponent has a main module of its own). Unlike the per-step measure after
+    the first T steps, short trials count as much as long ones."""
+    main = trial_modules(records)
+    if not main:
+        return None, None
+    votes: dict[int, Counter] = {}
+    for m, r in zip(main, records, strict=True):
+        votes.setdefault(m, Counter())[r["opponent"]] += 1
+    mapping = {m: c.most_common(1)[0][0] for m, c in votes.items()}
+    accuracy = sum(mapping[m] == r["opponent"] for m, r in zip(main, records, strict=True)) / len(records)
+    per_opponent: dict[str, Counter] = {}
+    for m, r in zip(main, records, strict=True):
+        per_opponent.setdefault(r["opponent"], Counter())[m] += 1
+    own = {c.most_common(1)[0][0] for c in per_opponent.values()}
+    return accuracy, len(own) == len(per_opponent)
+
+
 def switch_latencies(records: list[dict[str, Any]], mapping: dict[int, str]) -> list[int]:
     """After each trial whose opponent differs from the previous trial's: the steps until the
     selection first maps to the new opponent (trials where it never does count their length)."""
@@ -109,12 +140,15 @@ def summarize_run(records: list[dict[str, Any]], *, window: int = 10) -> dict[st
         delay = (later[0] - ranges[1][0]) if later else None
     fs, steps = false_switches(last_stage, mapping)
     lat = switch_latencies(last_stage, mapping)
+    trial_acc, split = trial_selection(last_stage)
     return {
         "stages": stages,
         "final_modules": records[-1]["modules"] if records else 0,
         "modules_added_at_trials": added,
         "new_module_delay_trials": delay,
         "last_stage_selection_accuracy": selection_accuracy(last_stage, window, mapping),
+        "last_stage_trial_selection_accuracy": trial_acc,
+        "last_stage_module_per_opponent": split,
         "switch_latency_steps_median": float(np.median(lat)) if lat else None,
         "false_switches_per_1e4_steps": 1e4 * fs / steps if steps else None,
         "module_assignment": {str(k): v for k, v in mapping.items()},
