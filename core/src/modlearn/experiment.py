@@ -143,31 +143,43 @@ def summarize_condition(run_dirs: list[Path], window: int) -> dict[str, Any]:
     }
 
 
-def plot_curves(groups: dict[str, list[Path]], path: Path, *, window: int = 50, title: str = "") -> None:
-    """Success rate over the last ``window`` trials, mean over runs with a 95% band (Fig. 7)."""
+#: the paper's four conditions and the oracle: the first panel of fig7.png
+PAPER_CONDITIONS = ("multi_sched", "mono_sched", "multi_nosched", "mono_nosched", "oracle_sched")
+
+
+def plot_curves(groups: dict[str, list[Path]], path: Path, *, window: int = 50, title: str = "",
+                panels: list[list[str]] | None = None) -> None:  # fmt: skip
+    """Success rate over the last ``window`` trials, mean over runs with a 95% band (Fig. 7);
+    ``panels``: the group names of each side-by-side panel (default: all in one)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    for name, dirs in groups.items():
-        curves = [success_curve(read_metrics(d), window) for d in dirs]
-        n = min(len(c) for c in curves)
-        arr = np.stack([c[:n] for c in curves])
-        mean = arr.mean(axis=0)
-        x = np.arange(1, n + 1)
-        (line,) = ax.plot(x, mean, label=f"{name} (n={len(dirs)})")
-        if len(dirs) > 1:
-            half = 1.96 * arr.std(axis=0, ddof=1) / np.sqrt(len(dirs))
-            ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.15)
-    ax.set_xlabel("trial")
-    ax.set_ylabel(f"success rate (last {window} trials)")
-    ax.set_ylim(0, 1)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    panels = [p for p in (panels or [list(groups)]) if p]
+    colors = plt.get_cmap("tab20" if len(groups) > 10 else "tab10")
+    style = {name: (colors(i % colors.N), "-" if i < colors.N else "--") for i, name in enumerate(groups)}
+    fig, axes = plt.subplots(1, len(panels), figsize=(8 * len(panels), 4.5), squeeze=False, sharey=True)
+    for ax, names in zip(axes[0], panels, strict=True):
+        for name in names:
+            dirs = groups[name]
+            curves = [success_curve(read_metrics(d), window) for d in dirs]
+            n = min(len(c) for c in curves)
+            arr = np.stack([c[:n] for c in curves])
+            mean = arr.mean(axis=0)
+            x = np.arange(1, n + 1)
+            color, line = style[name]
+            ax.plot(x, mean, color=color, linestyle=line, label=f"{name} (n={len(dirs)})")
+            if len(dirs) > 1:
+                half = 1.96 * arr.std(axis=0, ddof=1) / np.sqrt(len(dirs))
+                ax.fill_between(x, mean - half, mean + half, color=color, alpha=0.12)
+        ax.set_xlabel("trial")
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left")
+    axes[0][0].set_ylabel(f"success rate (last {window} trials)")
     if title:
-        ax.set_title(title)
+        fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -204,5 +216,9 @@ def fig7(base: dict[str, Any], out: Path, *, seeds: int, conditions: list[str], 
         "conditions": {c: summarize_condition(d, window) for c, d in groups.items()},
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    plot_curves(groups, out / "fig7.png", title="Success rate during learning (cf. paper Fig. 7)")
+    paper = [c for c in PAPER_CONDITIONS if c in groups]
+    others = [c for c in groups if c not in paper]
+    reference = [c for c in ("multi_sched", "oracle_sched") if c in paper] if others else []
+    plot_curves(groups, out / "fig7.png", title="Success rate during learning (cf. paper Fig. 7)",
+                panels=[paper, reference + others] if paper and others else None)  # fmt: skip
     return summary
