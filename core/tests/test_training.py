@@ -113,11 +113,12 @@ def test_cli_train_eval_plot_experiment(toy_dist, tmp_path):
     res = cli(["plot", "r1", "--out", "p.png"], toy_dist, tmp_path)
     assert res.returncode == 0, res.stderr and (tmp_path / "p.png").stat().st_size > 1000
     res = cli(["experiment", "fig7", "--config", str(cfg), "--seeds", "2", "--first-seed", "3", "--out", "f7",
-               "--workers", "2", "--conditions", "multi_sched,mono_sched,oracle_sched"], toy_dist, tmp_path)  # fmt: skip
+               "--workers", "2", "--conditions", "multi_sched,mono_sched,oracle_sched,multi_sched_bayes"],
+              toy_dist, tmp_path)  # fmt: skip
     assert res.returncode == 0, res.stderr
     summary = json.loads((tmp_path / "f7" / "summary.json").read_text())
     assert summary["seeds"] == 2 and summary["first_seed"] == 3
-    assert set(summary["conditions"]) == {"multi_sched", "mono_sched", "oracle_sched"}
+    assert set(summary["conditions"]) == {"multi_sched", "mono_sched", "oracle_sched", "multi_sched_bayes"}
     assert sorted(p.name for p in (tmp_path / "f7" / "oracle_sched").iterdir()) == ["seed3", "seed4"]
     oracle = summary["conditions"]["oracle_sched"]
     assert oracle["final_modules"] == [2, 2] and len(oracle["stages"]) == 3
