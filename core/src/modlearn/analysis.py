@@ -86,14 +86,13 @@ def trial_selection(records: list[dict[str, Any]]) -> tuple[float | None, bool |
     main = trial_modules(records)
     if not main:
         return None, None
-    votes: dict[int, Counter] = {}
+    votes: dict[int, Counter] = {}  # per module: the opponents of the trials it was the main module of
+    per_opponent: dict[str, Counter] = {}  # per opponent: the main modules of its trials
     for m, r in zip(main, records, strict=True):
         votes.setdefault(m, Counter())[r["opponent"]] += 1
+        per_opponent.setdefault(r["opponent"], Counter())[m] += 1
     mapping = {m: c.most_common(1)[0][0] for m, c in votes.items()}
     accuracy = sum(mapping[m] == r["opponent"] for m, r in zip(main, records, strict=True)) / len(records)
-    per_opponent: dict[str, Counter] = {}
-    for m, r in zip(main, records, strict=True):
-        per_opponent.setdefault(r["opponent"], Counter())[m] += 1
     own = {c.most_common(1)[0][0] for c in per_opponent.values()}
     return accuracy, len(own) == len(per_opponent)
 

@@ -213,9 +213,8 @@ class ModularAgent:
     def _hand_over_held(self, new: int) -> None:
         """Trials held back in doubt were the new situation's first: they go to the new module."""
         for i, m in enumerate(self.modules):
-            for trial in m.held if i != new else ():
-                self.modules[new].pending[:0] = trial
-            if i != new:
+            if i != new and m.held:
+                self.modules[new].pending[:0] = [t for trial in reversed(m.held) for t in trial]
                 m.held = []
 
     def end_trial(self) -> list[int]:
