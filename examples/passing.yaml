@@ -17,12 +17,13 @@ agent:
   planner:
     kind: dp
     gamma: 0.99
-    epsilon: 0.1
-    epsilon_visits: 100
+    epsilon: 0.0       # explore by the model alone: a pair never tried is worth 0, above any known pair that only costs
   gate:
     kind: paper
     window: 10
     lam: 1.0
+    state_changes: true  # p_i^t of a change of state: self-loops of a held action say nothing about the opponent
+    min_known: 3       # the opening's pair (3 held steps and the reveal) is enough known evidence to condemn a module
 schedule:
   - {trials: 250, opponent: block_right}
   - {trials: 250, opponent: block_left}

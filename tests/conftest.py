@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: whose greedy policy reliably reaches and kicks the ball after 250 trials (the run is
 #: deterministic, so this holds on every machine that computes the same floats).
 TRAINING = [
-    "seed=1",
+    "seed=7",
     "schedule=[{trials: 250, opponent: block_right}]",
     "agent.new_module.enabled=false",
     "agent.max_modules=1",

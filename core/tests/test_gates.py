@@ -103,6 +103,62 @@ def test_paper_gate_fit_test_fires_on_surprises_at_well_known_pairs_not_at_noisy
     assert trials_until_alarm(0.6) is None  # surprises are this pair's normal
 
 
+def _opening_then_reveal(gate):
+    """Three held self-loops that module 0 predicts more sharply (it has more visits), then the
+    change of state that only module 1 expects: the selected module after each step."""
+    gate.begin_trial()
+    chosen = []
+    for _ in range(3):
+        obs = GateInput(prob=np.array([0.76, 0.64]), visits=np.array([1000, 100]), transition=(5, 13, 5),
+                        terminal=False, stay_prob=np.array([0.76, 0.64]))  # fmt: skip
+        chosen.append(gate.step(obs).selected)
+    reveal = GateInput(prob=np.array([0.0, 0.35]), visits=np.array([1000, 100]), transition=(5, 13, 6),
+                       terminal=False, stay_prob=np.array([0.76, 0.64]))  # fmt: skip
+    d = gate.step(reveal)
+    return chosen + [d.selected], d.signal
+
+
+def test_paper_gate_scores_changes_of_state_not_the_self_loops_of_a_held_action():
+    counted = PaperGate(PaperGate.Config(state_changes=False))
+    changes = PaperGate(PaperGate.Config(state_changes=True))
+    for gate in (counted, changes):
+        for _ in range(2):
+            gate.add_module()
+    sel, signal = _opening_then_reveal(counted)
+    assert sel == [0, 0, 0, 0]  # 3 x 0.76 + 0 against 3 x 0.64 + 0.35: the sharper counts win
+    assert signal == pytest.approx([3 * 0.76, 3 * 0.64 + 0.35])
+    sel, signal = _opening_then_reveal(changes)
+    assert sel == [0, 0, 0, 1]  # no evidence until the state changes, then 0.35 / (1 - 0.64) for module 1
+    assert signal == pytest.approx([0.0, 0.35 / 0.36])
+
+
+def test_paper_gate_without_stay_prob_scores_every_step():
+    gate = PaperGate(PaperGate.Config(state_changes=True))
+    gate.add_module()
+    gate.begin_trial()
+    d = gate.step(GateInput(prob=np.array([0.5]), visits=np.array([3]), transition=(1, 0, 1)))
+    assert d.signal == pytest.approx([0.5])
+
+
+def test_learner_gives_the_gate_each_module_s_probability_of_no_change(toy_registry):
+    seen = []
+    cfg = _toy_cfg(toy_registry)
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    step = agent.gate.step
+    agent.gate.step = lambda obs: seen.append(obs) or step(obs)
+    agent.begin_trial(0)
+    agent.observe(2, 0, 2, 0.0, False)
+    agent.observe(2, 0, 2, 0.0, False)
+    agent.observe(2, 0, 3, 0.0, False)
+    agent.end_trial()
+    agent.begin_trial(1)
+    agent.observe(2, 0, 4, 0.0, False)
+    p = agent.modules[0].predictor
+    expected = p.transition_prob(np.array([2]), np.array([0]), np.array([2]), np.array([False]))[0]
+    assert expected > 0 and seen[-1].stay_prob == pytest.approx([expected])
+    assert seen[0].stay_prob.shape == (1,)
+
+
 def _toy_cfg(registry, **agent):
     data = yaml.safe_load(TOY_CONFIG)
     data["agent"].update(agent)

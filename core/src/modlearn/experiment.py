@@ -18,9 +18,13 @@ from modlearn.plugins import get_plugins
 from modlearn.training import read_metrics, train
 
 MONO = {"agent": {"max_modules": 1, "new_module": {"enabled": False}}}
-#: the ``*_noopening`` conditions: section 3's agent as written, acting from a trial's first step and
-#: putting every trial into its module's model at once
+#: the ``*_noopening`` conditions: acting from a trial's first step and putting every trial into its
+#: module's model at once (section 3's agent; the rest of the base config unchanged)
 NO_OPENING = {"agent": {"opening": {"action": None}, "new_module": {"hold_doubtful": 0}}}
+#: the ``*_dither`` conditions: epsilon-greedy exploration (0.1, fading with the state's visits) on top
+#: of the model's own (a pair never tried is worth ``unknown_value``)
+DITHER = {"agent": {"planner": {"epsilon": 0.1, "epsilon_visits": 100}}}
+ORACLE = {"agent": {"gate": {"kind": "oracle"}}}
 
 
 def _no_schedule(base: dict[str, Any]) -> dict[str, Any]:
@@ -42,11 +46,15 @@ FIG7_CONDITIONS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "mono_sched": lambda base: MONO,
     "multi_nosched": _no_schedule,
     "mono_nosched": lambda base: _merge(_no_schedule(base), MONO),
-    "oracle_sched": lambda base: {"agent": {"gate": {"kind": "oracle"}}},
+    "oracle_sched": lambda base: ORACLE,
     "oracle_step_sched": lambda base: {"agent": {"gate": {"kind": "oracle", "before_first_action": False}}},
     "multi_sched_noopening": lambda base: NO_OPENING,
     "mono_sched_noopening": lambda base: _merge(NO_OPENING, MONO),
-    "oracle_sched_noopening": lambda base: _merge(NO_OPENING, {"agent": {"gate": {"kind": "oracle"}}}),
+    "oracle_sched_noopening": lambda base: _merge(NO_OPENING, ORACLE),
+    "multi_sched_dither": lambda base: DITHER,
+    "mono_sched_dither": lambda base: _merge(DITHER, MONO),
+    "oracle_sched_dither": lambda base: _merge(DITHER, ORACLE),
+    "multi_sched_selfloops": lambda base: {"agent": {"gate": {"state_changes": False}}},
     "multi_sched_bayes": lambda base: {"agent": {"gate": {"kind": "bayes"}}},
     "multi_nosched_bayes": lambda base: _merge(_no_schedule(base), {"agent": {"gate": {"kind": "bayes"}}}),
 }
@@ -145,6 +153,8 @@ def summarize_condition(run_dirs: list[Path], window: int) -> dict[str, Any]:
 
 #: the paper's four conditions and the oracle: the first panel of fig7.png
 PAPER_CONDITIONS = ("multi_sched", "mono_sched", "multi_nosched", "mono_nosched", "oracle_sched")
+#: the other conditions go beside it, this many per panel (with multi_sched and oracle_sched for reference)
+PANEL_SIZE = 5
 
 
 def plot_curves(groups: dict[str, list[Path]], path: Path, *, window: int = 50, title: str = "",
@@ -219,6 +229,7 @@ def fig7(base: dict[str, Any], out: Path, *, seeds: int, conditions: list[str], 
     paper = [c for c in PAPER_CONDITIONS if c in groups]
     others = [c for c in groups if c not in paper]
     reference = [c for c in ("multi_sched", "oracle_sched") if c in paper] if others else []
+    side = [reference + others[i : i + PANEL_SIZE] for i in range(0, len(others), PANEL_SIZE)]
     plot_curves(groups, out / "fig7.png", title="Success rate during learning (cf. paper Fig. 7)",
-                panels=[paper, reference + others] if paper and others else None)  # fmt: skip
+                panels=[paper, *side] if paper and others else None)  # fmt: skip
     return summary

@@ -259,6 +259,12 @@ class PaperGateConfig(FitConfig):
     window: int = Field(10, ge=1, description="T: how many recent transitions the gate signal covers")
     lam: float = Field(1.0, gt=0, description="lambda: the scale of each transition's probability")
     keep_selection: bool = Field(True, description="a new trial starts with the last trial's module")
+    state_changes: bool = Field(
+        False,
+        description="p_i^t is the probability of a change of state: a step whose state stays the same (a held "
+        "action that changed nothing) is not a transition of its own, and a change from s to s' scores "
+        "P_i(s' | s, a) / (1 - P_i(s | s, a)); False scores every step, self-loops too",
+    )
     new_module_test: Literal["fit", "signal"] = Field(
         "fit",
         description="how 'all gating signals are small' is decided: 'signal' thresholds each module's windowed "
@@ -278,6 +284,15 @@ class PaperGate(Gate):
     log g_i = lambda * sum_{t=-T+1..0} p_i^t
 
     and selects argmax_i g_i (ties to the current module).
+
+    With ``state_changes``, the transitions of the window are changes of state: a held action
+    repeats until the state changes (or a cap on the hold is reached, which gives a self-loop
+    s -> s), and a self-loop says mostly how sharp a model's counts are, not which opponent acts:
+    in the passing task three self-loops of the opening's stop give the module with the most
+    visits a lead that outweighs the one transition that shows the blocker's side. So a step that
+    leaves the state unchanged adds nothing to the window, and a change s -> s' scores the
+    probability that, when the state changes, it changes to s':
+    p_i^t = P_i(s' | s, a) / (1 - P_i(s | s, a)) (``GateInput.stay_prob``).
 
     Section 3.4 adds a module when "all gating signals g_i become small". Two tests:
 
@@ -322,12 +337,21 @@ class PaperGate(Gate):
     def in_doubt(self) -> np.ndarray | None:
         return None if self._alarmed else self._fit.in_doubt()
 
+    @staticmethod
+    def _unchanged(observation: GateInput) -> bool:
+        t = observation.transition
+        return t is not None and t[2] == t[0] and not observation.terminal
+
     def step(self, observation: GateInput) -> GateDecision:
         c = self.config
         p = np.asarray(observation.prob, dtype=float)
         seen = np.asarray(observation.visits) >= c.min_visits
-        self._window.append((p, seen))
-        probs = np.stack([w[0] for w in self._window])
+        if not c.state_changes or observation.stay_prob is None:
+            self._window.append((p, seen))
+        elif not self._unchanged(observation):
+            stay = np.asarray(observation.stay_prob, dtype=float)
+            self._window.append((np.clip(p / np.maximum(1.0 - stay, 1e-12), 0.0, 1.0), seen))
+        probs = np.stack([w[0] for w in self._window]) if self._window else np.zeros((1, len(p)))
         log_g = c.lam * probs.sum(axis=0)  # g_i = prod_t exp(lambda p_i^t)
         if log_g[self._selected] < float(log_g.max()) - 1e-12:
             self._selected = int(np.argmax(log_g))
@@ -336,7 +360,7 @@ class PaperGate(Gate):
         if c.new_module_test == "fit":
             all_bad = bool(np.all(self._fit.mature()) and np.all(self._fit.wrong(c.alarm_llr)))
         else:
-            evidence = np.stack([w[1] for w in self._window])
+            evidence = np.stack([w[1] for w in self._window]) if self._window else np.zeros((1, len(p)), bool)
             n_ev = evidence.sum(axis=0)
             self._n_ev += seen
             mean_seen = np.where(n_ev > 0, (probs * evidence).sum(axis=0) / np.maximum(n_ev, 1), 1.0)

@@ -308,7 +308,9 @@ class GateInput:
     a learning gate must ignore it. ``transition`` is the observed (s, a, s'), for gates that
     treat a repeated transition differently from a new one. ``novelty[i]`` is module i's
     :meth:`Predictor.novelty` of (s_{t-1}, a_{t-1}), when the learner provides it; ``reward``
-    and ``terminal`` are the transition's reward and whether it ended the trial.
+    and ``terminal`` are the transition's reward and whether it ended the trial. ``stay_prob[i]``
+    is module i's probability that the state stays the same, P(s_{t-1}, not terminal |
+    s_{t-1}, a_{t-1}) (a held action that changes nothing), for gates that score state changes.
     """
 
     prob: np.ndarray
@@ -318,6 +320,7 @@ class GateInput:
     novelty: np.ndarray | None = None
     reward: float | None = None
     terminal: bool | None = None
+    stay_prob: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -169,11 +169,13 @@ class ModularAgent:
         probs = np.array([float(m.predictor.transition_prob(s, a, s2, t, r)[0]) for m in self.modules])
         visits = np.array([float(m.predictor.visits(s, a)[0]) for m in self.modules])
         novelty = np.array([float(m.predictor.novelty(s, a)[0]) for m in self.modules])
+        not_ended = np.array([False])  # P(the state stays the same | s, a), for gates that score state changes
+        stay = np.array([float(m.predictor.transition_prob(s, a, s, not_ended)[0]) for m in self.modules])
         if self.opening_left > 0:
             self.opening_left = 0 if next_state != state or terminal else self.opening_left - 1
         decision = self.gate.step(GateInput(prob=probs, visits=visits, opponent_policy=opponent, novelty=novelty,
                                             transition=(int(state), int(action), int(next_state)),
-                                            reward=float(reward), terminal=bool(terminal)))  # fmt: skip
+                                            reward=float(reward), terminal=bool(terminal), stay_prob=stay))  # fmt: skip
         added = False
         if self._feeding:
             selected = self.n_modules - 1
