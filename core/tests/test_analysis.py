@@ -31,3 +31,15 @@ def test_summarize_run_reports_both_selection_measures_and_the_new_module_delay(
     assert s["new_module_delay_trials"] == 0 and s["modules_added_at_trials"] == [4]
     assert s["last_stage_trial_selection_accuracy"] == 1.0 and s["last_stage_module_per_opponent"] is True
     assert s["last_stage_selection_accuracy"] == 1.0
+
+
+def test_modules_are_mapped_by_all_their_steps_and_scored_after_the_first_t():
+    # module 0 passes quickly against "right" (short trials) and lingers in long "left" trials
+    # before module 1 takes over; module 1 acts only against "left"
+    records = [rec(t, "right", [[0, 8]]) for t in range(10)]  # 80 steps against "right"
+    records += [rec(t, "left", [[0, 12], [1, 20]]) for t in range(10, 16)]  # 72 of module 0 against "left"
+    s = summarize_run(records, window=10)
+    assert s["module_assignment"] == {"0": "right", "1": "left"}
+    # after T = 10: the left trials' 2 steps of module 0 are wrong, their 20 of module 1 right (a
+    # mapping by the steps after T alone would have mapped module 0 to "left" and scored 1.0)
+    assert s["last_stage_selection_accuracy"] == 20 / 22

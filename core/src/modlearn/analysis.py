@@ -130,7 +130,10 @@ def summarize_run(records: list[dict[str, Any]], *, window: int = 10) -> dict[st
         k = sum(r["success"] for r in rs)
         stages.append({"trials": [first, last], "success": k / len(rs), "n": len(rs)})
     last_stage = [r for r in records if r["stage"] == records[-1]["stage"]] if records else []
-    mapping = module_assignment(last_stage, window)
+    # each module stands for the opponent it acted against most, over all its steps: counting only
+    # the steps after T would leave out every trial shorter than T (a quick pass) and map a module
+    # by its failures
+    mapping = module_assignment(last_stage)
     added = [r["trial"] for r in records if r["added_module_at_step"]]
     delay = None
     ranges = stage_ranges(records)
