@@ -276,3 +276,30 @@ def test_bayes_runs_with_the_agent_options_resume_exactly(toy_registry, tmp_path
     train(cfg, run_dir=tmp_path / "split", resume=True)
     strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]  # noqa: E731
     assert strip(read_metrics(tmp_path / "split")) == strip(whole)
+
+
+@pytest.mark.parametrize("make", [lambda: PaperGate(PaperGate.Config(min_trials=0)), lambda: BayesGate()])
+def test_a_gate_restored_between_trials_closes_the_last_trial_like_the_original(make):
+    """A checkpoint is written between trials, before the gate has closed the trial that ended (it
+    does so when the next one begins): the restored gate must close it the same way."""
+    import json
+
+    gate = make()
+    for _ in range(2):
+        gate.add_module()
+    rng = np.random.default_rng(0)
+    for trial in range(3):
+        gate.begin_trial()
+        for step in range(12):
+            p, v = rng.uniform(0, 1, 2), rng.integers(0, 30, 2)
+            gate.step(GateInput(prob=p * (trial == 2), visits=v, novelty=rng.uniform(0, 0.3, 2),
+                                transition=(step, 1, step + 1), terminal=step == 11, reward=float(step == 11),
+                                stay_prob=rng.uniform(0, 0.5, 2)))  # fmt: skip
+    saved = json.loads(json.dumps(gate.state_dict()))  # through JSON, as agent.json stores it
+    twin = make()
+    twin.load_state_dict(saved)
+    assert json.loads(json.dumps(twin.state_dict())) == saved
+    for g in (gate, twin):
+        g.begin_trial()
+    assert json.loads(json.dumps(twin.state_dict())) == json.loads(json.dumps(gate.state_dict()))
+    assert gate._fit.trials_selected == twin._fit.trials_selected and sum(gate._fit.trials_selected) == 3

@@ -238,7 +238,11 @@ class TrialFit:
         return {"coverage": self.coverage, "novelty": self.novelty, "outcome": self.outcome, "n_learned": self.n_learned,
                 "trials_selected": self.trials_selected,
                 "history": [[x.tolist() for x in past] for past in self._history],
-                "prev_leaned": self._prev_leaned.tolist()}  # fmt: skip
+                "prev_leaned": self._prev_leaned.tolist(),
+                # the trial that ended last: it is closed (end_trial) when the next one begins
+                "open_trial": {"counts": self._counts.tolist(), "known_llr": self._known_llr.tolist(),
+                               "total": self.total.tolist(), "steps_selected": self._steps_selected.tolist(),
+                               "final": self._final}}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         for key in ("coverage", "novelty", "n_learned", "trials_selected"):
@@ -253,6 +257,15 @@ class TrialFit:
             self._history.append((*(np.array(x, dtype=float) for x in past[:3]), np.array(past[3], dtype=bool)))
         self._sum_trailing_run()
         self._steps_selected = np.zeros(self.n_modules)
+        self._final = None
+        self._novel_seen.clear()
+        if "open_trial" in state:
+            o = state["open_trial"]
+            self._counts = np.array(o["counts"], dtype=float).reshape(self.n_modules, 3)
+            self._known_llr, self.total, self._steps_selected = (
+                np.array(o[k], dtype=float) for k in ("known_llr", "total", "steps_selected")
+            )
+            self._final = o["final"]
 
 
 class PaperGateConfig(FitConfig):
@@ -373,7 +386,8 @@ class PaperGate(Gate):
         return GateDecision(self._selected, all_bad, log_g)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"selected": self._selected, "n_modules": self.n_modules, "fit": self._fit.state_dict()}
+        return {"selected": self._selected, "n_modules": self.n_modules, "fit": self._fit.state_dict(),
+                "alarmed": self._alarmed}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self._selected = int(state["selected"])
@@ -385,6 +399,7 @@ class PaperGate(Gate):
             self.add_module()
         if "fit" in state:
             self._fit.load_state_dict(state["fit"])
+        self._alarmed = bool(state.get("alarmed", False))
 
 
 def module_likelihood(
@@ -538,7 +553,9 @@ class BayesGate(Gate):
 
     def state_dict(self) -> dict[str, Any]:
         return {"selected": self._selected, "n_modules": self.n_modules, "fit": self._fit.state_dict(),
-                "last_winner": self._last_winner, "persist": self._persist}  # fmt: skip
+                "last_winner": self._last_winner, "persist": self._persist,
+                # the trial that ended last, closed when the next one begins
+                "stepped": self._stepped, "log_post": self._log_post.tolist(), "alarmed": self._alarmed}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         n = int(state["n_modules"])
@@ -551,7 +568,9 @@ class BayesGate(Gate):
         self._last_winner = state.get("last_winner")
         self._persist = float(state.get("persist", 0.5))
         self._log_prior = np.log(self._prior())
-        self._log_post = self._log_prior.copy()
+        self._log_post = np.array(state["log_post"], dtype=float) if "log_post" in state else self._log_prior.copy()
+        self._stepped = bool(state.get("stepped", False))
+        self._alarmed = bool(state.get("alarmed", False))
 
 
 class RLCDGateConfig(ComponentConfig):
