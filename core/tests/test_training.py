@@ -2,6 +2,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import yaml
 from conftest import TOY_CONFIG
@@ -125,3 +126,21 @@ def test_cli_train_eval_plot_experiment(toy_dist, tmp_path):
     assert (tmp_path / "f7" / "fig7.png").exists()
     res = cli(["train", str(cfg), "--set", "agent.gate.windw=5"], toy_dist, tmp_path)
     assert res.returncode == 2 and "Did you mean 'window'?" in res.stderr
+
+
+def test_fig7_conditions_are_changes_of_the_base_config():
+    from modlearn.experiment import condition_config
+
+    base = {"agent": {"gate": {"kind": "paper", "window": 10, "min_known": 3, "state_changes": True},
+                      "planner": {"kind": "dp", "epsilon": 0.0}},
+            "schedule": [{"trials": 4, "opponent": "a"}, {"trials": 4, "opponent": "b"}]}  # fmt: skip
+    bayes = condition_config(base, "multi_sched_bayes", 7, Path("out"))
+    # the gate is replaced, keeping the new-module evidence settings both gates share
+    assert bayes["agent"]["gate"] == {"kind": "bayes", "min_known": 3} and bayes["seed"] == 7
+    nosched = condition_config(base, "multi_nosched_bayes", 0, Path("out"))
+    assert nosched["schedule"] == [{"trials": 8, "opponent": "random", "choices": ["a", "b"]}]
+    dither = condition_config(base, "mono_sched_dither", 0, Path("out"))["agent"]
+    assert dither["planner"] == {"kind": "dp", "epsilon": 0.1, "epsilon_visits": 100} and dither["max_modules"] == 1
+    loops = condition_config(base, "multi_sched_selfloops", 0, Path("out"))["agent"]["gate"]
+    assert loops == {**base["agent"]["gate"], "state_changes": False}
+    assert base["agent"]["gate"]["state_changes"] is True  # the base is not modified

@@ -14,6 +14,7 @@ import numpy as np
 
 from modlearn.analysis import mean_ci95, success_curve, summarize_run
 from modlearn.config import validate_config
+from modlearn.gates import FitConfig
 from modlearn.plugins import get_plugins
 from modlearn.training import read_metrics, train
 
@@ -25,6 +26,13 @@ NO_OPENING = {"agent": {"opening": {"action": None}, "new_module": {"hold_doubtf
 #: of the model's own (a pair never tried is worth ``unknown_value``)
 DITHER = {"agent": {"planner": {"epsilon": 0.1, "epsilon_visits": 100}}}
 ORACLE = {"agent": {"gate": {"kind": "oracle"}}}
+
+
+def _bayes(base: dict[str, Any]) -> dict[str, Any]:
+    """The ``bayes`` gate in place of the base's, with the base's settings of the new-module
+    evidence that both gates share (:class:`modlearn.gates.FitConfig`)."""
+    gate = base.get("agent", {}).get("gate", {})
+    return {"agent": {"gate": {"kind": "bayes", **{k: v for k, v in gate.items() if k in FitConfig.model_fields}}}}
 
 
 def _no_schedule(base: dict[str, Any]) -> dict[str, Any]:
@@ -55,8 +63,8 @@ FIG7_CONDITIONS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "mono_sched_dither": lambda base: _merge(DITHER, MONO),
     "oracle_sched_dither": lambda base: _merge(DITHER, ORACLE),
     "multi_sched_selfloops": lambda base: {"agent": {"gate": {"state_changes": False}}},
-    "multi_sched_bayes": lambda base: {"agent": {"gate": {"kind": "bayes"}}},
-    "multi_nosched_bayes": lambda base: _merge(_no_schedule(base), {"agent": {"gate": {"kind": "bayes"}}}),
+    "multi_sched_bayes": _bayes,
+    "multi_nosched_bayes": lambda base: _merge(_no_schedule(base), _bayes(base)),
 }
 
 
