@@ -1,9 +1,7 @@
-import json
-import zipfile
-
 import numpy as np
 import pytest
-from modlearn_predictor_nn import FORMAT_VERSION, NeuralPredictor
+from modlearn.io import read_arrays, write_arrays
+from modlearn_predictor_nn import FORMAT_NAME, FORMAT_VERSION, NeuralPredictor
 
 SHAPE = (6, 6, 4)
 S, A = int(np.prod(SHAPE)), 3
@@ -119,13 +117,10 @@ def test_save_load_resumes_exactly(tmp_path):
     assert list(tmp_path.iterdir()) == [tmp_path / "m.nn"]
 
 
-def _rewrite(src, dst, change):
-    with zipfile.ZipFile(src) as z:
-        members = {n: z.read(n) for n in z.namelist()}
-    change(members)
-    with zipfile.ZipFile(dst, "w") as z:
-        for n, b in members.items():
-            z.writestr(n, b)
+def _rewrite(src, dst, change, fmt=FORMAT_NAME, version=FORMAT_VERSION):
+    meta, arrays = read_arrays(src, FORMAT_NAME, FORMAT_VERSION)
+    change(meta, arrays)
+    write_arrays(dst, fmt, version, meta, arrays)
 
 
 def test_bad_checkpoints_name_the_file(tmp_path):
@@ -136,28 +131,27 @@ def test_bad_checkpoints_name_the_file(tmp_path):
     pred.save(good)
 
     def meta_change(**kv):
-        def change(members):
-            meta = json.loads(members["meta.json"])
+        def change(meta, arrays):
             for k, v in kv.items():
                 if k == "hidden":
                     meta["config"]["hidden"] = v
                 else:
                     meta[k] = v
-            members["meta.json"] = json.dumps(meta).encode()
 
         return change
 
     cases = {
-        "version": meta_change(version=FORMAT_VERSION + 1),
-        "foreign": meta_change(format="something else"),
-        "mismatch": meta_change(hidden=32),
-        "count": meta_change(n_transitions=99),
-        "no_net": lambda m: m.pop("net.pt"),
-        "bad_net": lambda m: m.__setitem__("net.pt", m["net.pt"][:100]),
+        "version": (lambda m, a: None, FORMAT_NAME, FORMAT_VERSION + 1),
+        "foreign": (lambda m, a: None, "something else", FORMAT_VERSION),
+        "mismatch": (meta_change(hidden=32), FORMAT_NAME, FORMAT_VERSION),
+        "count": (meta_change(n_transitions=99), FORMAT_NAME, FORMAT_VERSION),
+        "no_net": (lambda m, a: a.pop("net_pt"), FORMAT_NAME, FORMAT_VERSION),
+        "bad_net": (lambda m, a: a.__setitem__("net_pt", a["net_pt"][:100]), FORMAT_NAME, FORMAT_VERSION),
+        "log_dtype": (lambda m, a: a.__setitem__("log_r", a["log_r"].astype(np.float32)), FORMAT_NAME, FORMAT_VERSION),
     }
-    for name, change in cases.items():
+    for name, (change, fmt, version) in cases.items():
         bad = tmp_path / f"{name}.nn"
-        _rewrite(good, bad, change)
+        _rewrite(good, bad, change, fmt, version)
         with pytest.raises(ValueError, match=str(bad.name)):
             NeuralPredictor.load(bad)
     data = good.read_bytes()

@@ -19,18 +19,19 @@ slower on uniformly random successors, where a change reaches every state (see R
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from modlearn import ComponentConfig, Planner, PlanningModel
-from modlearn.io import atomic_write
+from modlearn.io import FileFormatError, read_arrays, write_arrays
 from pydantic import Field
 
-_MAGIC = "modlearn-planner-dp"
-_VERSION = 1
+#: The format name of a saved planner (a :func:`modlearn.io.write_arrays` container).
+FORMAT_NAME = "modlearn-planner_dp"
+#: Version of its contents (1: an .npz of its own, before the container).
+FORMAT_VERSION = 2
 
 
 def _kernels():
@@ -260,45 +261,47 @@ class DPPlanner(Planner):
     # --- files ----------------------------------------------------------------------------------
 
     def save(self, path: Path) -> None:
-        """One ``.npz`` (written atomically): V, the rows' Q and a JSON header with a version."""
-        path = Path(path)
-        meta = {"magic": _MAGIC, "version": _VERSION, "n_states": self.n_states, "n_actions": self.n_actions,
-                "gamma": self.gamma, "unknown": self.unknown, "solved": self._solved}  # fmt: skip
-        with atomic_write(path) as f:
-            np.savez(f, meta=np.array(json.dumps(meta)), V=self.V, state_ptr=self._state_ptr,
-                     row_action=self._row_action, qrow=self._qrow, state_visits=self._state_visits)  # fmt: skip
+        """One file in modlearn's array container (:func:`modlearn.io.write_arrays`, written
+        atomically): V, the rows' Q, the per-state visits and the generator's state."""
+        meta = {"n_states": self.n_states, "n_actions": self.n_actions, "gamma": self.gamma, "unknown": self.unknown,
+                "solved": self._solved, "rng": self.rng.bit_generator.state}  # fmt: skip
+        write_arrays(path, FORMAT_NAME, FORMAT_VERSION, meta, {"V": self.V, "state_ptr": self._state_ptr,
+                     "row_action": self._row_action, "qrow": self._qrow, "state_visits": self._state_visits})  # fmt: skip
 
     def load_state(self, path: Path) -> None:
         path = Path(path)
+
+        def bad(problem: str) -> FileFormatError:
+            return FileFormatError(f"{path}: not a readable dp planner file: {problem}")
+
+        meta, arrays = read_arrays(path, FORMAT_NAME, FORMAT_VERSION)
+        names = {"V", "state_ptr", "row_action", "qrow", "state_visits"}
+        if set(arrays) != names:
+            raise bad(f"arrays {sorted(arrays)} are not {sorted(names)}")
         try:
-            with np.load(path, allow_pickle=False) as z:
-                meta = json.loads(str(z["meta"]))
-                arrays = {k: z[k] for k in ("V", "state_ptr", "row_action", "qrow")}
-                visits = z["state_visits"] if "state_visits" in z.files else None
-        except Exception as exc:  # noqa: BLE001 -- zip, key and JSON errors alike
-            raise ValueError(f"{path}: not a readable dp planner file ({exc})") from None
-        if meta.get("magic") != _MAGIC or meta.get("version") != _VERSION:
-            raise ValueError(
-                f"{path}: not a dp planner file of version {_VERSION} ({meta.get('magic')}, {meta.get('version')})"
-            )
-        if (meta["n_states"], meta["n_actions"]) != (self.n_states, self.n_actions):
-            raise ValueError(
-                f"{path}: planner for {meta['n_states']} x {meta['n_actions']}, this one is {self.n_states} x {self.n_actions}"
-            )
-        V, sp, ra, q = arrays["V"], arrays["state_ptr"], arrays["row_action"], arrays["qrow"]
-        if (
-            V.shape != (self.n_states,)
-            or sp.shape != (self.n_states + 1,)
-            or ra.shape != q.shape
-            or int(sp[-1]) != len(q)
+            size = (int(meta["n_states"]), int(meta["n_actions"]))
+            gamma, unknown, solved, rng = float(meta["gamma"]), float(meta["unknown"]), bool(meta["solved"]), meta["rng"]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise bad(f"the metadata lacks a field ({exc})") from None
+        if size != (self.n_states, self.n_actions):
+            raise bad(f"planner for {size[0]} x {size[1]}, this one is {self.n_states} x {self.n_actions}")
+        if (gamma, unknown) != (self.gamma, self.unknown):
+            raise bad(f"written with gamma {gamma}, unknown value {unknown}; this planner has {self.gamma}, {self.unknown}")
+        V, sp, ra, q, visits = (arrays[k] for k in ("V", "state_ptr", "row_action", "qrow", "state_visits"))
+        if (V.shape != (self.n_states,) or sp.shape != (self.n_states + 1,) or ra.ndim != 1 or ra.shape != q.shape
+                or visits.shape != (self.n_states,) or int(sp[-1]) != len(q) or int(sp[0]) != 0
+                or np.any(np.diff(sp) < 0)):  # fmt: skip
+            raise bad("arrays of inconsistent shapes")
+        if any(arrays[k].dtype != np.float64 for k in ("V", "qrow", "state_visits")) or any(
+            arrays[k].dtype != np.int64 for k in ("state_ptr", "row_action")
         ):
-            raise ValueError(f"{path}: arrays of inconsistent shapes")
-        self.V, self._state_ptr, self._row_action, self._qrow = (
-            V.astype(np.float64),
-            sp.astype(np.int64),
-            ra.astype(np.int64),
-            q,
-        )
-        self._solved = bool(meta["solved"])
-        if visits is not None and visits.shape == (self.n_states,):
-            self._state_visits = visits.astype(np.float64)
+            raise bad("arrays of the wrong dtype")
+        if len(ra) and (ra.min() < 0 or ra.max() >= self.n_actions):
+            raise bad("an action is out of range")
+        generator = np.random.default_rng()
+        try:
+            generator.bit_generator.state = rng
+        except (TypeError, ValueError, KeyError) as exc:
+            raise bad(f"the generator's state is not valid ({exc})") from None
+        self.V, self._state_ptr, self._row_action, self._qrow, self._state_visits = V, sp, ra, q, visits
+        self._solved, self.rng = solved, generator

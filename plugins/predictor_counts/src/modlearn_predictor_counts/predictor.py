@@ -16,22 +16,20 @@ trial is a different outcome from reaching s' and going on, and the planner sees
 
 from __future__ import annotations
 
-import json
 import math
-import zlib
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from modlearn import ComponentConfig, PlanningModel, Predictor, transition_batch
-from modlearn.io import atomic_write
+from modlearn.io import FileFormatError, read_arrays, write_arrays
 from pydantic import Field
 
-#: First 8 bytes of a saved model.
-MAGIC = b"MLCOUNTS"
-#: Version of the file layout written by :meth:`CountsPredictor.save`.
-FORMAT_VERSION = 1
-_PREAMBLE = 16  # magic (8) + version (u4) + header length (u4)
+#: The format name of a saved model (a :func:`modlearn.io.write_arrays` container).
+FORMAT_NAME = "modlearn-predictor_counts"
+#: Version of its contents written by :meth:`CountsPredictor.save` (1: a file of its own, before
+#: the container; it rebuilt the reward moments from the float32 log, in int32 keys).
+FORMAT_VERSION = 2
 
 # Batches up to this size take the dict path in prob()/visits() (no numpy machinery per call).
 _SMALL_BATCH = 16
@@ -382,111 +380,57 @@ class CountsPredictor(Predictor):
     def _arrays(self) -> dict[str, np.ndarray]:
         out = {f"log_{k}": self._log.view(k) for k in ("s", "a", "s2", "r", "term")}
         out.update(rkey=self._rkey, rn=self._rn, ekey=self._ekey, ecount=self._ecount, ersum=self._ersum)
+        # the reward moments of each edge (aligned with ekey), as accumulated: float64, bit-exact
+        mom = self._reward_moments
+        out["rsum"] = np.array([mom[e][0] for e in self._ekey.tolist()], np.float64)
+        out["rsum2"] = np.array([mom[e][1] for e in self._ekey.tolist()], np.float64)
         return out
 
     def save(self, path: Path) -> None:
-        """Write one file, atomically (a temporary file in the same folder, then a rename).
-
-        Layout (little-endian)::
-
-            0   8 bytes   magic b"MLCOUNTS"
-            8   u4        format version (1)
-            12  u4        header length H
-            16  H bytes   JSON header: n_states, n_actions, seed, config, n_transitions, data_bytes,
-                          arrays: [{name, dtype, length, offset}] (offset from the data start)
-            16+H          the arrays' raw bytes, back to back
-            end-4 u4      CRC-32 of every byte before it
-        """
-        path = Path(path)
-        arrays = self._arrays()
-        specs, offset = [], 0
-        for name, arr in arrays.items():
-            arr = np.ascontiguousarray(arr)
-            specs.append(
-                {"name": name, "dtype": arr.dtype.newbyteorder("<").str, "length": int(arr.shape[0]), "offset": offset}
-            )
-            offset += arr.nbytes
-        header = {
-            "n_states": self.n_states,
-            "n_actions": self.n_actions,
-            "seed": self.seed,
-            "config": self.config.model_dump(exclude={"kind"}),
-            "n_transitions": self.n_transitions,
-            "data_bytes": offset,
-            "arrays": specs,
-        }
-        hbytes = json.dumps(header, sort_keys=True).encode()
-        pre = MAGIC + np.array([FORMAT_VERSION, len(hbytes)], "<u4").tobytes()
-        with atomic_write(path) as f:
-            crc = zlib.crc32(pre)
-            crc = zlib.crc32(hbytes, crc)
-            f.write(pre)
-            f.write(hbytes)
-            for arr in arrays.values():
-                b = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<")).tobytes()
-                crc = zlib.crc32(b, crc)
-                f.write(b)
-            f.write(np.array([crc], "<u4").tobytes())
+        """One file (:func:`modlearn.io.write_arrays`, written atomically): the experience log,
+        the count tables (int64 keys) and each edge's reward moments (float64)."""
+        meta = {"n_states": self.n_states, "n_actions": self.n_actions, "seed": self.seed,
+                "config": self.config.model_dump(mode="json", exclude={"kind"}), "n_transitions": self.n_transitions}  # fmt: skip
+        write_arrays(path, FORMAT_NAME, FORMAT_VERSION, meta, self._arrays())
 
     @classmethod
     def load(cls, path: Path) -> CountsPredictor:
         path = Path(path)
 
-        def bad(problem: str) -> ValueError:
-            return ValueError(f"{path}: not a readable counts predictor file: {problem}")
+        def bad(problem: str) -> FileFormatError:
+            return FileFormatError(f"{path}: not a readable counts predictor file: {problem}")
 
+        meta, arrays = read_arrays(path, FORMAT_NAME, FORMAT_VERSION)
         try:
-            data = path.read_bytes()
-        except OSError as exc:
-            raise ValueError(f"{path}: cannot read: {exc}") from exc
-        if len(data) < _PREAMBLE:
-            raise bad(f"only {len(data)} bytes (truncated or empty)")
-        if data[:8] != MAGIC:
-            raise bad(f"magic {data[:8]!r} is not {MAGIC!r} (a foreign file)")
-        version, hlen = (int(x) for x in np.frombuffer(data[8:16], "<u4"))
-        if version != FORMAT_VERSION:
-            raise bad(f"format version {version}; this reader reads version {FORMAT_VERSION}")
-        if len(data) < _PREAMBLE + hlen + 4:
-            raise bad(f"{len(data)} bytes, shorter than its header says (truncated)")
-        try:
-            header = json.loads(data[_PREAMBLE : _PREAMBLE + hlen])
-            data_bytes = int(header["data_bytes"])
-        except (ValueError, KeyError, TypeError) as exc:
-            raise bad(f"the header is not valid ({exc})") from None
-        expected = _PREAMBLE + hlen + data_bytes + 4
-        if len(data) != expected:
-            kind = "truncated" if len(data) < expected else "trailing bytes"
-            raise bad(f"{len(data)} bytes, expected {expected} ({kind})")
-        crc = int(np.frombuffer(data[-4:], "<u4")[0])
-        if zlib.crc32(data[:-4]) != crc:
-            raise bad("checksum mismatch (the file is corrupted)")
-        try:
-            config = cls.Config.model_validate(header["config"])
-            pred = cls(
-                config, n_states=int(header["n_states"]), n_actions=int(header["n_actions"]), seed=int(header["seed"])
-            )
-            base = _PREAMBLE + hlen
-            arrays = {}
-            for spec in header["arrays"]:
-                dt = np.dtype(spec["dtype"])
-                start = base + int(spec["offset"])
-                arr = np.frombuffer(data, dt, count=int(spec["length"]), offset=start)
-                arrays[spec["name"]] = arr.astype(dt.newbyteorder("="), copy=True)
+            config = cls.Config.model_validate(meta["config"])
+            pred = cls(config, n_states=int(meta["n_states"]), n_actions=int(meta["n_actions"]), seed=int(meta["seed"]))
         except Exception as exc:  # noqa: BLE001 -- any inconsistency of a file that passed the checksum
             raise bad(f"inconsistent contents ({exc})") from None
-        pred._restore(arrays, header, bad)
+        pred._restore(arrays, meta, bad)
         return pred
 
-    def _restore(self, arrays: dict[str, np.ndarray], header: dict, bad) -> None:
-        names = {"log_s", "log_a", "log_s2", "log_r", "log_term", "rkey", "rn", "ekey", "ecount", "ersum"}
+    def _restore(self, arrays: dict[str, np.ndarray], meta: dict, bad) -> None:
+        names = {"log_s", "log_a", "log_s2", "log_r", "log_term", "rkey", "rn", "ekey", "ecount", "ersum", "rsum",
+                 "rsum2"}  # fmt: skip
         if set(arrays) != names:
             raise bad(f"arrays {sorted(arrays)} are not {sorted(names)}")
+        if any(arr.ndim != 1 for arr in arrays.values()):
+            raise bad("an array is not one-dimensional")
         n = len(arrays["log_s"])
-        if n != int(header["n_transitions"]) or any(len(arrays[k]) != n for k in names if k.startswith("log_")):
+        if n != int(meta.get("n_transitions", -1)) or any(len(arrays[k]) != n for k in names if k.startswith("log_")):
             raise bad("the experience log's columns disagree in length")
+        for k in ("rkey", "rn", "ekey", "ecount"):
+            if arrays[k].dtype != np.int64:
+                raise bad(f"array '{k}' is {arrays[k].dtype}, not int64")
+        for k in ("ersum", "rsum", "rsum2"):
+            if arrays[k].dtype != np.float64:
+                raise bad(f"array '{k}' is {arrays[k].dtype}, not float64")
+        for k in ("log_s", "log_a", "log_s2", "log_r", "log_term"):
+            if arrays[k].dtype != self._log.dtypes[k[4:]]:
+                raise bad(f"array '{k}' is {arrays[k].dtype}, not {np.dtype(self._log.dtypes[k[4:]])}")
         rkey, rn, ekey, ecount, ersum = (arrays[k] for k in ("rkey", "rn", "ekey", "ecount", "ersum"))
         S, A = self.n_states, self.n_actions
-        if len(rn) != len(rkey) or len(ecount) != len(ekey) or len(ersum) != len(ekey):
+        if len(rn) != len(rkey) or any(len(arrays[k]) != len(ekey) for k in ("ecount", "ersum", "rsum", "rsum2")):
             raise bad("count tables disagree in length")
         if np.any(np.diff(rkey) <= 0) or np.any(np.diff(ekey) <= 0):
             raise bad("count tables are not sorted")
@@ -500,15 +444,21 @@ class CountsPredictor(Predictor):
         sums = np.bincount(np.searchsorted(rkey, erow), weights=ecount, minlength=len(rkey))
         if not np.array_equal(sums.astype(np.int64), rn) or int(rn.sum()) != n:
             raise bad("pair counts are not the sums of their edge counts and the log's length")
+        # the log's edges, in int64: (s*A+a)*S+s' passes 2**31 at the paper's size
+        log_s, log_a, log_s2 = (arrays[k].astype(np.int64) for k in ("log_s", "log_a", "log_s2"))
+        log_key = ((log_s * A + log_a) * S + log_s2) * 2 + arrays["log_term"].astype(np.int64)
+        uk, counts = np.unique(log_key, return_counts=True)
+        if not (np.array_equal(uk, ekey) and np.array_equal(counts, ecount)):
+            raise bad("the edge counts are not those of the experience log")
         self._log.append(
             s=arrays["log_s"], a=arrays["log_a"], s2=arrays["log_s2"], r=arrays["log_r"], term=arrays["log_term"]
         )
         self._rkey, self._rn, self._ekey, self._ecount, self._ersum = rkey, rn, ekey, ecount, ersum
+        keys = ekey.tolist()
         self._n_pair = dict(zip(rkey.tolist(), rn.tolist(), strict=True))
-        self._n_edge = dict(zip(ekey.tolist(), ecount.tolist(), strict=True))
-        log_key = ((arrays["log_s"] * A + arrays["log_a"]) * S + arrays["log_s2"]) * 2 + arrays["log_term"].astype(np.int64)
-        self._reward_moments = {}
-        self._add_reward_moments(log_key, arrays["log_r"])
+        self._n_edge = dict(zip(keys, ecount.tolist(), strict=True))
+        self._reward_moments = dict(zip(keys, zip(arrays["rsum"].tolist(), arrays["rsum2"].tolist(), strict=True),
+                                        strict=True))  # fmt: skip
         single: dict[int, int] = {}
         for e in ekey[ecount == 1].tolist():
             single[e // (2 * S)] = single.get(e // (2 * S), 0) + 1

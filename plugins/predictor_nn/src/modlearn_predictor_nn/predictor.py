@@ -24,22 +24,20 @@ when a predictor is built.
 
 from __future__ import annotations
 
-import io
-import json
 import math
-import zipfile
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from modlearn import ComponentConfig, PlanningModel, Predictor, transition_batch
-from modlearn.io import atomic_write
+from modlearn.io import FileFormatError, read_arrays, write_arrays
 from pydantic import Field, field_validator
 
-#: The ``format`` field of a checkpoint's meta.json.
+#: The format name of a saved model (a :func:`modlearn.io.write_arrays` container).
 FORMAT_NAME = "modlearn-predictor_nn"
-#: Version of the checkpoint layout written by :meth:`NeuralPredictor.save`.
-FORMAT_VERSION = 1
+#: Version of its contents written by :meth:`NeuralPredictor.save` (1: a zip of meta.json,
+#: net.pt and log.npz, before the container).
+FORMAT_VERSION = 2
 
 SIM_STATE_SHAPE = (11, 11, 8, 8, 8)
 SIM_FACTOR_GROUPS = ((0, 1), (2,), (3,), (4,))
@@ -440,13 +438,11 @@ class NeuralPredictor(Predictor):
     # --- files ----------------------------------------------------------------------------------
 
     def save(self, path: Path) -> None:
-        """One zip file, written atomically: ``meta.json`` (format, version, hyper-parameters,
-        sizes, counters, sampler state), ``net.pt`` (torch ``state_dict`` of network and optimiser)
-        and ``log.npz`` (the stored transitions)."""
-        path = Path(path)
+        """One file in modlearn's array container (:func:`modlearn.io.write_arrays`, written
+        atomically): metadata (hyper-parameters, sizes, counters, sampler state), the stored
+        transitions, and ``net_pt``: the bytes of the torch ``state_dict`` of network and
+        optimiser (read back with ``torch.load(..., weights_only=True)``)."""
         meta = {
-            "format": FORMAT_NAME,
-            "version": FORMAT_VERSION,
             "n_states": self.n_states,
             "n_actions": self.n_actions,
             "seed": self.seed,
@@ -455,70 +451,52 @@ class NeuralPredictor(Predictor):
             "updates": self._updates,
             "last_trained": self._last_trained,
             "train_steps": self._train_steps,
+            "last_loss": self.last_loss,
             "rng": self._rng.bit_generator.state,
         }
-        buf = io.BytesIO()
-        np.savez(buf, **self._log)
-        with atomic_write(path) as f, zipfile.ZipFile(f, "w", zipfile.ZIP_STORED) as z:
-            z.writestr("meta.json", json.dumps(meta, sort_keys=True))
-            z.writestr("net.pt", self._trainer.to_bytes())
-            z.writestr("log.npz", buf.getvalue())
+        arrays = {f"log_{k}": v for k, v in self._log.items()}
+        arrays["net_pt"] = np.frombuffer(self._trainer.to_bytes(), np.uint8)
+        write_arrays(path, FORMAT_NAME, FORMAT_VERSION, meta, arrays)
 
     @classmethod
     def load(cls, path: Path) -> NeuralPredictor:
         path = Path(path)
 
-        def bad(problem: str) -> ValueError:
-            return ValueError(f"{path}: not a readable nn predictor file: {problem}")
+        def bad(problem: str) -> FileFormatError:
+            return FileFormatError(f"{path}: not a readable nn predictor file: {problem}")
 
-        try:
-            with zipfile.ZipFile(path) as z:
-                names = set(z.namelist())
-                if not {"meta.json", "net.pt", "log.npz"} <= names:
-                    raise bad(f"members {sorted(names)} lack meta.json, net.pt or log.npz")
-                meta_b, net_b, log_b = (z.read(n) for n in ("meta.json", "net.pt", "log.npz"))
-        except ValueError:
-            raise
-        except (OSError, zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, KeyError) as exc:
-            raise bad(f"not a complete zip container ({exc})") from None
-        try:
-            meta = json.loads(meta_b)
-            fmt, version = meta["format"], meta["version"]
-        except (ValueError, KeyError, TypeError) as exc:
-            raise bad(f"meta.json is not valid ({exc})") from None
-        if fmt != FORMAT_NAME:
-            raise bad(f"format {fmt!r} is not {FORMAT_NAME!r} (a foreign file)")
-        if version != FORMAT_VERSION:
-            raise bad(f"format version {version}; this reader reads version {FORMAT_VERSION}")
+        meta, arrays = read_arrays(path, FORMAT_NAME, FORMAT_VERSION)
+        names = {f"log_{k}" for k in _LOG_COLS} | {"net_pt"}
+        if set(arrays) != names:
+            raise bad(f"arrays {sorted(arrays)} are not {sorted(names)}")
         try:
             config = cls.Config.model_validate(meta["config"])
             pred = cls(config, n_states=int(meta["n_states"]), n_actions=int(meta["n_actions"]), seed=int(meta["seed"]))
         except Exception as exc:  # noqa: BLE001 -- hyper-parameters that do not build a predictor
             raise bad(f"hyper-parameters do not build a predictor ({exc})") from None
         try:
-            pred._trainer.from_bytes(net_b)
+            pred._trainer.from_bytes(arrays["net_pt"].tobytes())
         except Exception as exc:  # noqa: BLE001 -- torch raises several types for a bad or mismatched state_dict
-            raise bad(f"net.pt does not match the hyper-parameters or is corrupt ({exc})") from None
-        try:
-            with np.load(io.BytesIO(log_b), allow_pickle=False) as npz:
-                log = {k: npz[k] for k in _LOG_COLS}
-        except Exception as exc:  # noqa: BLE001
-            raise bad(f"log.npz is not valid ({exc})") from None
+            raise bad(f"net_pt does not match the hyper-parameters or is corrupt ({exc})") from None
+        log = {k: arrays[f"log_{k}"] for k in _LOG_COLS}
         n = int(meta.get("n_transitions", -1))
-        if any(len(v) != n for v in log.values()):
+        if any(v.ndim != 1 or len(v) != n for v in log.values()):
             raise bad(f"the log's columns do not all hold n_transitions = {n}")
+        for k, v in log.items():
+            if v.dtype != pred._log[k].dtype:
+                raise bad(f"log column '{k}' is {v.dtype}, not {pred._log[k].dtype}")
         if n and (log["s"].min() < 0 or log["s"].max() >= pred.n_states or log["s2"].min() < 0
                   or log["s2"].max() >= pred.n_states or log["a"].min() < 0 or log["a"].max() >= pred.n_actions):  # fmt: skip
             raise bad("a logged state or action is out of range")
         if n:
-            pred._append(log["s"].astype(np.int64), log["a"].astype(np.int64), log["s2"].astype(np.int64),
-                         log["r"].astype(np.float64), log["term"].astype(bool))  # fmt: skip
+            pred._append(log["s"], log["a"], log["s2"], log["r"], log["term"])
         try:
             pred._updates = int(meta["updates"])
             pred._last_trained = int(meta["last_trained"])
             pred._train_steps = int(meta["train_steps"])
+            pred.last_loss = None if meta.get("last_loss") is None else float(meta["last_loss"])
             pred._rng.bit_generator.state = meta["rng"]
         except (KeyError, TypeError, ValueError) as exc:
-            raise bad(f"meta.json lacks a counter or the sampler state ({exc})") from None
+            raise bad(f"the metadata lacks a counter or the sampler state ({exc})") from None
         pred._refresh()
         return pred
