@@ -1,4 +1,5 @@
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -17,10 +18,35 @@ def test_version():
 
 
 def test_schema_is_json():
-    res = run("config", "schema")
+    res = run("config", "schema", "--kind", "train")
     assert res.returncode == 0, res.stderr
     schema = json.loads(res.stdout)
     assert "agent" in schema["properties"] and "schedule" in schema["properties"]
+
+
+def test_schema_covers_training_and_deploy_configs():
+    res = run("config", "schema")
+    assert res.returncode == 0, res.stderr
+    schema = json.loads(res.stdout)
+    props = [schema["$defs"][ref["$ref"].rsplit("/", 1)[1]]["properties"] for ref in schema["anyOf"]]
+    assert {"agent", "schedule", "environment"} <= set(props[0])
+    assert {"drive", "perception", "rate_hz", "hold_action", "actions"} <= set(props[1])
+
+
+def test_every_shipped_config_validates(tmp_path):
+    # the example plugin is not installed by default: make it one for this test (its entry point)
+    info = tmp_path / "modlearn_plugin_example-0.0.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: modlearn-plugin-example\nVersion: 0.0.0\n")
+    (info / "entry_points.txt").write_text("[modlearn]\nplugin_example = modlearn_plugin_example.plugin\n")
+    path = os.pathsep.join([str(tmp_path), str(ROOT / "examples" / "plugin_example" / "src"), os.environ.get("PYTHONPATH", "")])
+    shipped = sorted((ROOT / "examples").rglob("*.yaml"))
+    assert len(shipped) >= 4
+    for config in shipped:
+        res = subprocess.run(MODLEARN + ["config", "validate", str(config)], capture_output=True, text=True,
+                             timeout=120, cwd=ROOT, env=dict(os.environ, PYTHONPATH=path))  # fmt: skip
+        assert res.returncode == 0, (config, res.stderr)
+        assert ": valid" in res.stdout
 
 
 def test_validate_bad_file_exits_2_without_traceback(tmp_path):

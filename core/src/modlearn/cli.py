@@ -2,18 +2,91 @@
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import sys
+import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
+from pydantic import ValidationError
 from rich.console import Console
 from rich.table import Table
+from typer.core import TyperGroup
 
 from modlearn import __version__
-from modlearn.config import ConfigError, config_schema, load_config
+from modlearn.config import CONFIG_KINDS, ConfigError, config_schema, load_config, read_yaml, validate_any
 from modlearn.plugins import get_plugins
+
+#: set to 1 to see the traceback of an unexpected error (a bug) instead of its one-line message
+TRACEBACK_ENV = "MODLEARN_TRACEBACK"
+
+
+def _pydantic_message(exc: ValidationError) -> str:
+    problems = [f"{'.'.join(str(k) for k in e['loc']) or '(top level)'}: {e['msg']}"
+                + (f" (got {e['input']!r})" if not isinstance(e.get("input"), dict | list) else "")
+                for e in exc.errors()]  # fmt: skip
+    return f"invalid {exc.title}: " + "; ".join(problems)
+
+
+def _os_message(exc: OSError) -> str:
+    what = exc.strerror or str(exc) or type(exc).__name__
+    paths = [p for p in (exc.filename, exc.filename2) if p is not None]
+    return f"error: {what}: {' -> '.join(str(p) for p in paths)}" if paths else f"error: {what}"
+
+
+def error_message(exc: BaseException) -> tuple[str, int]:
+    """The one message and the exit code for an exception that ends a command: bad input (a config,
+    an argument, a file's content) exits 2, an OS error (disk full, permissions, a missing device)
+    exits 1 naming the path; anything else is a bug: one line saying where, exit 1."""
+    if isinstance(exc, ConfigError):
+        return str(exc), 2
+    if isinstance(exc, ValidationError):  # before ValueError: pydantic's error is one
+        return _pydantic_message(exc), 2
+    if isinstance(exc, ValueError | LookupError):  # registry lookups are LookupErrors
+        text = str(exc)
+        return (text if text.startswith("error") else f"error: {text}"), 2
+    if isinstance(exc, OSError):
+        return _os_message(exc), 1
+    last = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
+    where = f" at {last[0].filename}:{last[0].lineno}" if last else ""
+    return (f"internal error: {type(exc).__name__}: {exc}{where} (a bug: please report it; "
+            f"{TRACEBACK_ENV}=1 shows the traceback)"), 1  # fmt: skip
+
+
+@contextmanager
+def user_errors() -> Iterator[None]:
+    """The command line's one error handler: an exception becomes :func:`error_message` on stderr
+    and its exit code (typer's and click's own exits and usage errors pass through)."""
+    try:
+        yield
+    except (typer.Exit, typer.Abort, KeyboardInterrupt, SystemExit):
+        raise
+    except Exception as exc:
+        import click
+
+        if isinstance(exc, click.exceptions.ClickException | click.exceptions.Exit | click.exceptions.Abort):
+            raise
+        if isinstance(exc, OSError) and exc.errno == errno.EPIPE:
+            raise  # a closed pipe (| head): click ends quietly
+        if os.environ.get(TRACEBACK_ENV) == "1":
+            raise
+        message, code = error_message(exc)
+        print(message, file=sys.stderr, flush=True)
+        raise typer.Exit(code) from None
+
+
+class _Group(TyperGroup):
+    """The root command group: every command, built-in or a plugin's, runs inside :func:`user_errors`."""
+
+    def invoke(self, ctx: Any) -> Any:
+        with user_errors():
+            return super().invoke(ctx)
+
 
 app = typer.Typer(
     name="modlearn",
@@ -21,6 +94,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=_Group,
 )
 config_app = typer.Typer(help="Check and describe experiment configs.", no_args_is_help=True)
 app.add_typer(config_app, name="config")
@@ -41,11 +115,16 @@ def fail(message: str, code: int = 2) -> None:
 
 
 def load_or_exit(path: Path, overrides: list[str] | None = None):  # noqa: ANN201
-    """Load and validate a config, or print the problem and exit 2."""
+    """Load and validate a training config, or print the problem and exit 2; notes on what the
+    overrides changed go to stderr."""
+    notes: list[str] = []
     try:
-        return load_config(path, get_plugins().registry, overrides or [])
+        cfg = load_config(path, get_plugins().registry, overrides or [], notes)
     except ConfigError as exc:
         fail(str(exc))
+    for note in notes:
+        err.print(f"note: {note}", markup=False, soft_wrap=True)
+    return cfg
 
 
 def _version(value: bool) -> None:
@@ -83,21 +162,43 @@ def plugins_command(as_json: Annotated[bool, typer.Option("--json", help="machin
             out.print(f"{r['name']} {r['status']}: {r['error']}", markup=False, soft_wrap=True)
 
 
+KindOption = Annotated[
+    str | None,
+    typer.Option("--kind", help=f"the kind of config: {', '.join(CONFIG_KINDS)} (default: told by its keys)"),
+]
+
+
 @config_app.command("validate")
 def config_validate(
-    file: Annotated[Path, typer.Argument(help="an experiment YAML file")],
+    file: Annotated[Path, typer.Argument(help="a training (train, experiment) or deploy YAML file")],
     set_: SetOption = None,
+    kind: KindOption = None,
 ) -> None:
-    """Validate FILE against the schema of the loaded plugins."""
-    cfg = load_or_exit(file, set_)
+    """Validate FILE against the schema of the loaded plugins (a training or a deploy config)."""
+    from modlearn.config import apply_overrides, config_models, guess_kind
+
+    registry = get_plugins().registry
+    data, root = read_yaml(file)
+    kind = kind or guess_kind(data)
+    model = config_models(registry).get(kind)
+    notes: list[str] = []
+    data, applied = apply_overrides(data, set_ or [], model, notes)
+    kind, cfg = validate_any(data, registry, kind=kind, source=str(file), root=root, overrides=applied)
+    for note in notes:
+        err.print(f"note: {note}", markup=False, soft_wrap=True)
+    if kind == "deploy":
+        out.print(f"{file}: valid deploy config (drive {cfg.drive.kind}, perception {cfg.perception.kind}, "
+                  f"{cfg.rate_hz:g} Hz)", markup=False, soft_wrap=True)  # fmt: skip
+        return
     out.print(f"{file}: valid ({cfg.environment.kind}, {cfg.agent.predictor.kind}/{cfg.agent.planner.kind}, "
-              f"gate {cfg.agent.gate.kind}, {sum(s.trials for s in cfg.schedule)} trials)")  # fmt: skip
+              f"gate {cfg.agent.gate.kind}, {sum(s.trials for s in cfg.schedule)} trials)", markup=False, soft_wrap=True)  # fmt: skip
 
 
 @config_app.command("schema")
-def config_schema_command() -> None:
-    """Print the JSON Schema of experiment configs (every loaded plugin's components included)."""
-    print(json.dumps(config_schema(get_plugins().registry), indent=2))
+def config_schema_command(kind: KindOption = None) -> None:
+    """Print the JSON Schema of configs (every loaded plugin's components included): of one kind,
+    or by default of any config the command line takes."""
+    print(json.dumps(config_schema(get_plugins().registry, kind), indent=2))
 
 
 def _add_plugin_commands() -> None:

@@ -11,7 +11,8 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, create_model, model_validator
+from pydantic_core import PydanticCustomError
 
 from modlearn.registry import Registry, did_you_mean
 
@@ -77,12 +78,30 @@ class RunConfig(_Strict):
     max_steps_per_trial: int | None = Field(None, gt=0, description="override the environment's step limit")
 
 
+def _no_kind_loaded(value: Any) -> Any:
+    """The slot of a component no loaded plugin provides (all disabled or missing): every
+    ``kind`` is unknown, reported like any unknown kind."""
+    if isinstance(value, dict) and "kind" in value:
+        raise PydanticCustomError("union_tag_invalid", "unknown kind {tag}", {"tag": str(value["kind"]), "expected_tags": ""})
+    raise PydanticCustomError("union_tag_not_found", "missing 'kind'", {})
+
+
 def _slot_union(registry: Registry, slot: str) -> Any:
     models = [registry.config_model(slot, kind) for kind in registry.kinds(slot)]
     if not models:
-        return Annotated[dict[str, Any], Field(description=f"no {slot} plugin is loaded")]
-    if len(models) == 1:
-        return models[0]
+        return Annotated[dict[str, Any], BeforeValidator(_no_kind_loaded), Field(description=f"no {slot} plugin is loaded")]
+    if len(models) == 1:  # no union to discriminate: check the tag first, as a union would
+        only = models[0].model_fields["kind"].default
+
+        def tag_is_known(value: Any) -> Any:
+            if isinstance(value, dict) and "kind" in value and value["kind"] != only:
+                raise PydanticCustomError("union_tag_invalid", "unknown kind {tag}",
+                                          {"tag": str(value["kind"]), "expected_tags": f"'{only}'"})  # fmt: skip
+            if isinstance(value, dict) and "kind" not in value:
+                raise PydanticCustomError("union_tag_not_found", "missing 'kind'", {})
+            return value
+
+        return Annotated[models[0], BeforeValidator(tag_is_known)]
     return Annotated[Union[tuple(models)], Field(discriminator="kind")]  # noqa: UP007
 
 
@@ -237,7 +256,7 @@ def _describe(err: dict[str, Any], model: Any, data: Any) -> str:
         ctx = err.get("ctx", {})
         names = [t.strip().strip("'") for t in str(ctx.get("expected_tags", "")).split(",") if t.strip()]
         tag = str(ctx.get("tag", ""))
-        return f"unknown kind '{tag}'; registered: {', '.join(names)}." + did_you_mean(tag, names)
+        return f"unknown kind '{tag}'; registered: {', '.join(names) or '(none: no loaded plugin provides one)'}." + did_you_mean(tag, names)
     if etype == "literal_error" and loc and loc[-1] == "kind":
         names = [t.strip().strip("'") for t in str(err.get("ctx", {}).get("expected", "")).split(" or ")]
         tag = str(err.get("input"))
@@ -252,7 +271,18 @@ def _describe(err: dict[str, Any], model: Any, data: Any) -> str:
     return f"{err['msg']} (got {given!r})"
 
 
-def _format_errors(exc: ValidationError, model: Any, data: Any, source: str, root: yaml.Node | None) -> str:
+def _override_at(overrides: dict[tuple[str, ...], str] | None, loc: tuple[Any, ...]) -> str | None:
+    """The ``--set`` assignment that set the value at ``loc`` (or a section around or inside it)."""
+    key = tuple(str(k) for k in loc)
+    for path, assignment in sorted((overrides or {}).items(), key=lambda kv: -len(kv[0])):
+        n = min(len(path), len(key))
+        if path[:n] == key[:n] and n:
+            return assignment
+    return None
+
+
+def _format_errors(exc: ValidationError, model: Any, data: Any, source: str, root: yaml.Node | None,
+                   overrides: dict[tuple[str, ...], str] | None = None) -> str:  # fmt: skip
     lines = [f"{source}: invalid config ({exc.error_count()} problem{'s' * (exc.error_count() > 1)})"]
     found = []
     for err in exc.errors():
@@ -275,8 +305,9 @@ def _format_errors(exc: ValidationError, model: Any, data: Any, source: str, roo
             else:
                 shown.append(str(key))
         path = ".".join(shown) or "(top level)"
-        line = _node_line(root, tuple(node_loc)) if root is not None else None
-        where = f"line {line}, " if line else ""
+        assignment = _override_at(overrides, tuple(shown))
+        line = _node_line(root, tuple(node_loc)) if root is not None and assignment is None else None
+        where = f"--set {assignment}: " if assignment else f"line {line}, " if line else ""
         found.append((line or 0, f"  {where}{path}: {_describe(err, model, data)}"))
     lines.extend(text for _, text in sorted(found, key=lambda x: x[0]))
     return "\n".join(lines)
@@ -335,40 +366,165 @@ def read_yaml(path: str | Path) -> tuple[Any, yaml.Node | None]:
     return data, root
 
 
+def _section_model(model: Any, section: tuple[str, ...], kind: str) -> type[BaseModel] | None:
+    """The member model of kind ``kind`` of the component slot at ``section`` (e.g. ``agent.gate``)."""
+    holder = _model_at(model, section)
+    field = getattr(holder, "model_fields", {}).get(section[-1]) if section else None
+    for member in _members(field.annotation) if field is not None else []:
+        tag = member.model_fields.get("kind")
+        if tag is not None and tag.default == kind:
+            return member
+    return None
+
+
+def apply_overrides(
+    data: Any, overrides: list[str] | tuple[str, ...], model: Any = None, notes: list[str] | None = None
+) -> tuple[Any, dict[tuple[str, ...], str]]:
+    """Apply ``--set`` assignments in order; return ``(data, {dotted key path: assignment})``.
+
+    Setting a component's ``kind`` (``agent.gate.kind=bayes``) drops the section's keys that the
+    new kind does not have (with ``model``, the config model, to know them); each drop is
+    described in ``notes``."""
+    applied: dict[tuple[str, ...], str] = {}
+    for assignment in overrides:
+        data = apply_override(data if isinstance(data, dict) else {}, assignment)
+        key = tuple(p.strip() for p in assignment.split("=", 1)[0].strip().split("."))
+        applied[key] = assignment
+        if model is None or key[-1] != "kind" or len(key) < 2:
+            continue
+        section: Any = data
+        for part in key[:-1]:
+            section = section[int(part)] if isinstance(section, list) else section.get(part)
+        member = _section_model(model, key[:-1], str(section.get("kind"))) if isinstance(section, dict) else None
+        if member is None:
+            continue  # an unknown kind: validation says so
+        dropped = [k for k in section if k not in member.model_fields]
+        for k in dropped:
+            del section[k]
+        if dropped and notes is not None:
+            notes.append(f"--set {assignment}: dropped {', '.join(dropped)} ({'.'.join(key[:-1])} of kind "
+                         f"'{section['kind']}' has no such key{'s' * (len(dropped) > 1)})")  # fmt: skip
+    return data, applied
+
+
+def _opponent_names(registry: Registry, env_kind: str) -> tuple[str, ...]:
+    """The opponent policies of an environment kind: the class's ``opponent_policies``, else the
+    registry's ``opponent_policy`` slot; empty when neither is known (no check then)."""
+    try:
+        names = tuple(getattr(registry.get("environment", env_kind), "opponent_policies", ()) or ())
+    except LookupError:
+        return ()
+    return names or tuple(registry.kinds("opponent_policy"))
+
+
+def check_schedule(cfg: Any, registry: Registry, *, source: str, root: yaml.Node | None = None,
+                   overrides: dict[tuple[str, ...], str] | None = None) -> None:  # fmt: skip
+    """Every opponent the schedule names is a policy of the environment; else a :class:`ConfigError`
+    with the line (or ``--set``), the names known and a did-you-mean."""
+    names = _opponent_names(registry, cfg.environment.kind)
+    if not names:
+        return
+    problems = []
+    for i, st in enumerate(cfg.schedule):
+        given = [("opponent", st.opponent)] if st.opponent != RANDOM else []
+        given += [(f"choices.{j}", c) for j, c in enumerate(st.choices or ())]
+        for key, name in given:
+            if name in names:
+                continue
+            loc: tuple[Any, ...] = ("schedule", i, *(int(k) if k.isdigit() else k for k in key.split(".")))
+            assignment = _override_at(overrides, loc)
+            line = _node_line(root, loc) if root is not None and assignment is None else None
+            where = f"--set {assignment}: " if assignment else f"line {line}, " if line else ""
+            options = names if key != "opponent" else (*names, RANDOM)
+            problems.append(f"  {where}schedule.{i}.{key}: environment '{cfg.environment.kind}' has no opponent "
+                            f"policy '{name}'; it has: {', '.join(options)}." + did_you_mean(name, list(options)))  # fmt: skip
+    if problems:
+        n = len(problems)
+        raise ConfigError("\n".join([f"{source}: invalid config ({n} problem{'s' * (n > 1)})", *problems]))
+
+
 def validate_config(
     data: Any,
     registry: Registry,
     *,
     source: str = "<config>",
     root: yaml.Node | None = None,
+    overrides: dict[tuple[str, ...], str] | None = None,
 ) -> BaseModel:
-    """Validate an experiment config mapping; raise :class:`ConfigError` with every problem listed."""
-    return validate_model(experiment_model(registry), data, source=source, root=root)
+    """Validate an experiment config mapping; raise :class:`ConfigError` with every problem listed
+    (the schedule's opponent names checked against the environment's policies too)."""
+    cfg = validate_model(experiment_model(registry), data, source=source, root=root, overrides=overrides)
+    check_schedule(cfg, registry, source=source, root=root, overrides=overrides)
+    return cfg
 
 
-def validate_model(model: type[BaseModel], data: Any, *, source: str, root: yaml.Node | None = None) -> BaseModel:
+def validate_model(model: type[BaseModel], data: Any, *, source: str, root: yaml.Node | None = None,
+                   overrides: dict[tuple[str, ...], str] | None = None) -> BaseModel:  # fmt: skip
     """Validate ``data`` against ``model``; a :class:`ConfigError` lists every problem with its
-    line (from ``root``, the YAML node tree), dotted path and what was expected."""
+    line (from ``root``, the YAML node tree) or the ``--set`` that set it, dotted path and what
+    was expected."""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: the top level must be a mapping of keys, got {type(data).__name__}")
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(_format_errors(exc, model, data, source, root)) from None
+        raise ConfigError(_format_errors(exc, model, data, source, root, overrides)) from None
 
 
 def load_config(
-    path: str | Path, registry: Registry, overrides: list[str] | tuple[str, ...] = ()
+    path: str | Path,
+    registry: Registry,
+    overrides: list[str] | tuple[str, ...] = (),
+    notes: list[str] | None = None,
 ) -> BaseModel:
-    """Read, override and validate an experiment config file."""
+    """Read, override and validate an experiment config file (``notes`` collects what the
+    overrides changed beyond their key, see :func:`apply_overrides`)."""
     data, root = read_yaml(path)
-    for assignment in overrides:
-        data = apply_override(data if isinstance(data, dict) else {}, assignment)
-    return validate_config(data, registry, source=str(path), root=root if not overrides else root)
+    data, applied = apply_overrides(data, overrides, experiment_model(registry), notes)
+    return validate_config(data, registry, source=str(path), root=root, overrides=applied)
 
 
-def config_schema(registry: Registry) -> dict[str, Any]:
-    return experiment_model(registry).model_json_schema()
+#: the kinds of config file the command line takes: ``train`` (``modlearn train``, and the base
+#: config of ``modlearn experiment``) and ``deploy`` (``modlearn deploy``)
+CONFIG_KINDS = ("train", "deploy")
+
+
+def config_models(registry: Registry) -> dict[str, type[BaseModel]]:
+    """The model of each of :data:`CONFIG_KINDS` for the components in ``registry``."""
+    from modlearn.deploy import deploy_model  # deploy builds on this module
+
+    return {"train": experiment_model(registry), "deploy": deploy_model(registry)}
+
+
+def guess_kind(data: Any) -> str:
+    """``deploy`` for a mapping with a drive or perception and no training sections, else ``train``."""
+    if isinstance(data, dict) and {"drive", "perception"} & set(data) and not {"agent", "schedule", "environment"} & set(data):
+        return "deploy"
+    return "train"
+
+
+def validate_any(data: Any, registry: Registry, *, kind: str | None = None, source: str = "<config>",
+                 root: yaml.Node | None = None, overrides: dict[tuple[str, ...], str] | None = None) -> tuple[str, BaseModel]:  # fmt: skip
+    """Validate a config of ``kind`` (default: :func:`guess_kind`); return ``(kind, config)``."""
+    kind = kind or guess_kind(data)
+    if kind == "train":
+        return kind, validate_config(data, registry, source=source, root=root, overrides=overrides)
+    if kind not in CONFIG_KINDS:
+        raise ConfigError(f"unknown config kind '{kind}'; known: {', '.join(CONFIG_KINDS)}." + did_you_mean(kind, CONFIG_KINDS))
+    return kind, validate_model(config_models(registry)[kind], data, source=source, root=root, overrides=overrides)
+
+
+def config_schema(registry: Registry, kind: str | None = None) -> dict[str, Any]:
+    """The JSON Schema of one config kind, or (``kind=None``) of any config the command line takes."""
+    models = config_models(registry)
+    if kind is not None:
+        if kind not in models:
+            raise ConfigError(f"unknown config kind '{kind}'; known: {', '.join(models)}." + did_you_mean(kind, list(models)))
+        return models[kind].model_json_schema()
+    from pydantic import TypeAdapter
+
+    schema = TypeAdapter(Union[tuple(models.values())]).json_schema()  # noqa: UP007
+    return {"title": "modlearn config (" + " or ".join(models) + ")", **schema}
 
 
 __all__ = [
@@ -383,5 +539,11 @@ __all__ = [
     "load_config",
     "read_yaml",
     "apply_override",
+    "apply_overrides",
+    "check_schedule",
+    "CONFIG_KINDS",
+    "config_models",
+    "guess_kind",
+    "validate_any",
     "config_schema",
 ]
