@@ -255,7 +255,7 @@ def test_receive_thread_survives_listener_errors(channel):
         drive.codec.decode = flaky
         run(drive, 0.3, BodyVelocity(0.3, 0, 0))
         st = drive.status()
-        assert st.counters["listener_errors"] > 5
+        assert st.counters["ignored_handler_error"] > 5
         assert drive._notifier._readers[0].is_alive()
         drive.codec.decode = real
         run(drive, 0.1, BodyVelocity(0.3, 0, 0))

@@ -13,6 +13,7 @@ import time
 import pytest
 from modlearn.hardware import BodyVelocity, HardwareError, Health, LifecycleError, LifecycleState
 from modlearn_hw_mavlink import protocol as p
+from modlearn_hw_mavlink.config import MavlinkDriveConfig
 
 
 def run(drive, velocity, cycles: int, dt: float = 0.02, kick_at: int | None = None) -> None:
@@ -128,7 +129,7 @@ def test_manual_control_message_fields(rig):
 @pytest.mark.parametrize(
     "firmware,motion,strafes",
     [("ardupilot_rover", "rc_override", True), ("ardupilot_rover", "guided_velocity", False),
-     ("ardupilot_rover", "manual_control", False), ("px4", "guided_velocity", True),
+     ("px4", "guided_velocity", True),
      ("px4", "manual_control", True)],
 )  # fmt: skip
 def test_lateral_motion_per_firmware_and_mode(rig, firmware, motion, strafes):
@@ -138,7 +139,14 @@ def test_lateral_motion_per_firmware_and_mode(rig, firmware, motion, strafes):
     if strafes:
         assert vel.vy == pytest.approx(0.5, abs=0.03) and abs(vel.vx) < 0.03
     else:
-        assert abs(vel.vy) < 0.03  # ArduPilot Rover cannot strafe in GUIDED or through MANUAL_CONTROL
+        assert abs(vel.vy) < 0.03  # ArduPilot Rover cannot strafe in GUIDED
+
+
+def test_manual_control_on_ardupilot_rover_is_refused_with_the_reason():
+    """Found item 6: Rover reads MANUAL_CONTROL y as steering; it cannot strafe that way."""
+    with pytest.raises(ValueError, match="manual_control cannot strafe on ardupilot_rover.*rc_override"):
+        MavlinkDriveConfig(firmware="ardupilot_rover", motion="manual_control")
+    assert MavlinkDriveConfig(firmware="px4", motion="manual_control").motion == "manual_control"
 
 
 def test_odometry_follows_the_vehicle(rig):
@@ -324,20 +332,26 @@ def test_garbage_and_foreign_datagrams_are_counted_and_harmless(rig):
     junk = [os.urandom(64), b"\xfd\xff\x00\x00\x00\x01\x01", bytes(bad), att[:-5], b"",
             bytes(other.heartbeat_encode(10, 3, 0, 11, 4).pack(other)),
             bytes(other.attitude_encode(1, 0, 0, 2.0, 0, 0, 0).pack(other))]  # fmt: skip
+    vsock = v.conn.port  # garbage from the vehicle's own address is parsed (and rejected)
+    for _ in range(50):
+        for j in junk:
+            vsock.sendto(j, ("127.0.0.1", port))
+        time.sleep(0.002)  # paced: the socket's receive buffer is not what is tested
+    # a good frame straight after the garbage is not lost
+    vsock.sendto(b"\xfd\xff\x00" + bytes(good.statustext_encode(2, b"after the garbage").pack(good)), ("127.0.0.1", port))
+    # valid frames of the vehicle's system id from another address are not taken (found item 6)
+    spoof = [bytes(good.heartbeat_encode(10, 3, 1, 11, 4).pack(good)), bytes(good.attitude_encode(1, 0, 0, 2.0, 0, 0, 0).pack(good))]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        for _ in range(50):
-            for j in junk:
+        for _ in range(20):
+            for j in spoof:
                 s.sendto(j, ("127.0.0.1", port))
-            time.sleep(0.002)  # paced: the socket's receive buffer is not what is tested
-        # a good frame straight after the garbage is not lost
-        s.sendto(b"\xfd\xff\x00" + bytes(good.statustext_encode(2, b"after the garbage").pack(good)), ("127.0.0.1", port))
     run(d, BodyVelocity(0.1, 0, 0), 10)
     c = d.status().counters
     assert c["ignored_bad_crc"] >= 50 and c["ignored_truncated"] >= 50 and c["ignored_garbage"] >= 50
-    assert c["ignored_other_system"] == 100
+    assert c["ignored_other_system"] == 100 and c["ignored_other_address"] == 40
     assert "vehicle: after the garbage" in d.status().errors
-    assert d.status().health is not Health.DEAD and v.mode == 0  # the other system's mode 11 was ignored
-    assert d.telemetry().attitude[2] == pytest.approx(0.0, abs=1e-6)  # yaw from the vehicle, not system 42
+    assert d.status().health is not Health.DEAD and v.mode == 0  # mode 11 of the others was ignored
+    assert d.telemetry().attitude[2] == pytest.approx(0.0, abs=1e-6)  # yaw from the vehicle, not the others
     n = d.status().counters["vehicle_heartbeats"]
     assert wait_for(lambda: d.status().counters["vehicle_heartbeats"] > n + 2)
 

@@ -38,7 +38,8 @@ class LimitsConfig(DriveLimits):
     """Command limits applied before the inverse kinematics."""
 
     max_motor_speed: float = Field(
-        60.0, gt=0, description="motor-shaft speed limit [rad/s]; a faster wheel scales all wheels down together"
+        60.0, gt=0, le=1e4, allow_inf_nan=False,
+        description="motor-shaft speed limit [rad/s]; a faster wheel scales all wheels down together",
     )
 
 
@@ -85,7 +86,9 @@ class CanDriveConfig(ComponentConfig):
     rx_queue: int = Field(1024, ge=16, description="received frames held between cycles; the oldest drop first")
     max_retries: int = Field(3, ge=0, description="bus re-open attempts before DEAD")
     retry_backoff_s: float = Field(0.05, ge=0, description="wait before a re-open, doubled each attempt")
-    estop_repeats: int = Field(3, ge=1, description="the e-stop frame is sent this many times")
+    estop_repeats: int = Field(3, ge=1, description="each sending of the e-stop puts its frames on the bus this many times")
+    estop_timeout_s: float = Field(0.5, gt=0, description="a node that has not confirmed an e-stop this long: DEAD "
+                                   "(the e-stop is re-sent every 0.05 s until every node confirms)")  # fmt: skip
     error_frame_limit: int = Field(20, ge=1, description="error frames per second that make health DEGRADED")
 
     @model_validator(mode="after")

@@ -29,9 +29,11 @@ import cantools
 
 from modlearn_hw_can.config import CanDriveConfig, KickerConfig
 
-# ODrive axis states and controller modes (ODrive enums: AxisState, ControlMode, InputMode)
+# ODrive axis states and controller modes (ODrive enums: AxisState, ControlMode, InputMode;
+# https://docs.odriverobotics.com/v/latest/fibre_types/com_odriverobotics_ODrive.html#ODrive.Axis.AxisState)
 AXIS_IDLE = 1
 AXIS_CLOSED_LOOP = 8
+AXIS_STATES = frozenset(range(0, 15))  #: UNDEFINED (0) .. ANTICOGGING_CALIBRATION (14); 5 unused since 0.5
 CONTROL_VELOCITY = 2
 
 # generic STATUS.State values and Errors bits (dbc/generic.dbc)
@@ -72,8 +74,18 @@ def _message(frame_id: int, data: bytes) -> can.Message:
     return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
 
 
+def checked_speed(v: float, limit: float, what: str) -> float:
+    """``v`` if finite and ``|v| <= limit`` (up to rounding), else ``ValueError``: an encoder
+    refuses what it must not send instead of mapping it (``min(327.67, nan)`` is 327.67)."""
+    v = float(v)
+    if not math.isfinite(v) or abs(v) > limit * (1 + 1e-9):
+        raise ValueError(f"{what} {v!r}: not finite or above the limit {limit}")
+    return v
+
+
 class Codec:
-    """Encode what one side sends, decode what it receives."""
+    """Encode what one side sends, decode what it receives. The wheel-command encoders refuse
+    (``ValueError``) a non-finite speed or one above ``limits.max_motor_speed``."""
 
     #: nodes whose heartbeat the host monitors
     nodes: tuple[int, ...]
@@ -117,7 +129,8 @@ class Codec:
     def wheels(self, motor_speeds: list[float]) -> list[can.Message]:
         raise NotImplementedError
 
-    def estop(self) -> list[can.Message]:
+    def estop(self, nodes: tuple[int, ...] | None = None) -> list[can.Message]:
+        """The e-stop frames for ``nodes`` (default: all)."""
         raise NotImplementedError
 
     def clear_errors(self) -> list[can.Message]:
@@ -158,9 +171,11 @@ class GenericCodec(Codec):
         return {f"Wheel{i}_Vel": max(-327.68, min(327.67, float(v))) for i, v in enumerate(vals)}
 
     def wheels(self, motor_speeds: list[float]) -> list[can.Message]:
-        return [_message(self._cmd.frame_id, self._cmd.encode(self._wheel_signals(motor_speeds)))]
+        lim = self.cfg.limits.max_motor_speed
+        speeds = [checked_speed(v, lim, f"wheel {i} speed") for i, v in enumerate(motor_speeds)]
+        return [_message(self._cmd.frame_id, self._cmd.encode(self._wheel_signals(speeds)))]
 
-    def estop(self) -> list[can.Message]:
+    def estop(self, nodes: tuple[int, ...] | None = None) -> list[can.Message]:
         return [_message(self._estop.frame_id, self._estop.encode({"Engage": 1}))]
 
     def clear_errors(self) -> list[can.Message]:
@@ -174,6 +189,8 @@ class GenericCodec(Codec):
 
     # device side
     def feedback(self, motor_speeds: list[float]) -> list[can.Message]:
+        if not all(math.isfinite(v) for v in motor_speeds):
+            raise ValueError(f"non-finite wheel feedback {motor_speeds!r}")
         return [_message(self._fb.frame_id, self._fb.encode(self._wheel_signals(motor_speeds)))]
 
     def status(self, state: int, errors: int, kicks: int, counter: int, trips: int) -> can.Message:
@@ -218,13 +235,15 @@ class ODriveCodec(Codec):
         return _message((node << 5) | m.frame_id, m.encode(signals or {}))
 
     def wheels(self, motor_speeds: list[float]) -> list[can.Message]:
+        lim = self.cfg.limits.max_motor_speed
         return [
-            self.frame(node, "Set_Input_Vel", {"Input_Vel": float(w) / (2 * math.pi), "Input_Torque_FF": 0.0})
+            self.frame(node, "Set_Input_Vel",
+                       {"Input_Vel": checked_speed(w, lim, f"node {node} speed") / (2 * math.pi), "Input_Torque_FF": 0.0})
             for node, w in zip(self.nodes, motor_speeds, strict=True)
-        ]
+        ]  # fmt: skip
 
-    def estop(self) -> list[can.Message]:
-        return [self.frame(node, "Estop") for node in self.nodes]
+    def estop(self, nodes: tuple[int, ...] | None = None) -> list[can.Message]:
+        return [self.frame(node, "Estop") for node in (self.nodes if nodes is None else nodes)]
 
     def clear_errors(self) -> list[can.Message]:
         return [self.frame(node, "Clear_Errors", {"Identify": 0}) for node in self.nodes]

@@ -133,7 +133,9 @@ class MavlinkDriveConfig(ComponentConfig):
     telemetry_rate_hz: float = Field(30.0, ge=0, description="requested ATTITUDE/LOCAL_POSITION_NED rate; 0: none")
     battery_min_v: float = Field(0.0, ge=0, description="below this: DEGRADED (0: no check)")
     statustext_severity: int = Field(3, ge=0, le=7, description="STATUSTEXT at or below this severity is an error")
-    estop_repeats: int = Field(3, ge=1)
+    estop_repeats: int = Field(3, ge=1, description="each sending of the e-stop's forced disarm is this many messages")
+    estop_timeout_s: float = Field(2.5, gt=0, description="the vehicle has not confirmed an e-stop this long: DEAD "
+                                   "(the forced disarm is re-sent every 0.2 s until a HEARTBEAT shows it disarmed)")  # fmt: skip
     emulator: VehicleConfig = Field(VehicleConfig(), description="the fake vehicle of --emulate")
 
     @field_validator("connection")
@@ -150,6 +152,10 @@ class MavlinkDriveConfig(ComponentConfig):
         for m in (self.drive_mode, self.hold_mode):
             if m is not None:
                 resolve_mode(self.firmware, m)
+        if self.firmware == "ardupilot_rover" and self.motion == "manual_control":
+            raise ValueError("motion: manual_control cannot strafe on ardupilot_rover: Rover reads MANUAL_CONTROL y as "
+                             "steering and z as throttle and has no lateral axis (Rover/GCS_Mavlink.cpp "
+                             "handle_manual_control_axes); use motion: rc_override with rc.lateral_channel")  # fmt: skip
         if self.kicker.method == "servo" and self.kicker.pwm_on == self.kicker.pwm_off:
             raise ValueError("kicker.pwm_on equals kicker.pwm_off")
         return self

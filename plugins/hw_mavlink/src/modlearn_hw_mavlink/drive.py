@@ -14,8 +14,10 @@ pymavlink is imported when the drive is configured, not with this module.
 
 from __future__ import annotations
 
+import errno
 import math
 import select
+import socket
 import threading
 import time
 from collections import deque
@@ -27,11 +29,19 @@ from modlearn.hardware import BodyVelocity, HardwareError, Health, LifecycleErro
 
 from modlearn_hw_mavlink import protocol as p
 from modlearn_hw_mavlink.config import MavlinkDriveConfig
-from modlearn_hw_mavlink.modes import Mode, drive_mode, hold_mode, mode_name
+from modlearn_hw_mavlink.modes import Mode, drive_mode, hold_mode, mode_name, resolve_mode
 
-ESTOP_RESEND_S = 0.2  #: the e-stop is re-sent this often until the vehicle shows it disarmed
 TELEMETRY_STALE_S = 0.5  #: velocity telemetry older than this is not used for the measured velocity
 RX_BATCH = 256  #: datagrams handled per I/O-loop pass before the periodic checks run
+# telemetry outside these bounds is implausible for a ground robot (ignored, counted, DEGRADED)
+ANGLE_MAX = 4 * math.pi  #: |roll|, |pitch|, |yaw| [rad] (MAVLink gives -pi..pi)
+RATE_MAX = 100.0  #: |angular rate| [rad/s]
+POSITION_MAX = 1e6  #: |local position| [m]
+SPEED_MAX = 100.0  #: |velocity| [m/s]
+
+
+def _plausible(values: tuple[float, ...], bounds: tuple[float, ...]) -> bool:
+    return all(math.isfinite(v) and abs(v) <= b for v, b in zip(values, bounds, strict=True))
 
 
 @dataclass(frozen=True)
@@ -72,17 +82,28 @@ class MavlinkDrive(SafeDrive):
     counters, errors, health) is :class:`~modlearn.hardware.SafeDrive`'s; this class adds the
     link, the vehicle's modes and arming, and the vehicle's own health (battery, system status).
 
-    Extra context keyword (tests): ``connection_factory`` -- a zero-argument callable returning
-    a pymavlink connection, used instead of :func:`~modlearn_hw_mavlink.protocol.open_connection`.
+    Extra context keywords: ``connection_factory`` -- a zero-argument callable returning a
+    pymavlink connection, used instead of :func:`~modlearn_hw_mavlink.protocol.open_connection`;
+    ``threads`` (default True) -- False: no I/O thread, :meth:`poll` is called by the caller (and
+    by ``read()`` and the waits of ``activate``/``deactivate``), for tests on simulated time;
+    ``clock`` -- see :class:`~modlearn.hardware.SafeDrive`.
+
+    On UDP the link takes datagrams only from the vehicle's address (``udpout``: the address
+    connected to; ``udpin``: the address of the first autopilot HEARTBEAT of ``target_system``),
+    and messages only from ``target_system`` (and ``target_component`` if not 0).
     """
 
     kind: ClassVar[str] = "mavlink"
     Config: ClassVar[type[MavlinkDriveConfig]] = MavlinkDriveConfig
     stall_error: ClassVar[str] = "control loop stalled: zero setpoint sent"
+    estop_resend_s: ClassVar[float] = 0.2  #: the forced disarm is re-sent this often until confirmed
 
     def __init__(self, config: MavlinkDriveConfig | None = None, *,
-                 connection_factory: Callable[[], Any] | None = None, **context: Any) -> None:  # fmt: skip
+                 connection_factory: Callable[[], Any] | None = None, threads: bool = True,
+                 **context: Any) -> None:  # fmt: skip
         super().__init__(config, **context)
+        self._threads = threads
+        self._peer: tuple[str, int] | None = None  # the vehicle's UDP address, once known
         self.config: MavlinkDriveConfig
         self.mode: Mode = drive_mode(self.config)
         self.hold: Mode = hold_mode(self.config)
@@ -94,7 +115,7 @@ class MavlinkDrive(SafeDrive):
         self._io_stop = threading.Event()
         self._io_thread: threading.Thread | None = None
         self._pending: dict[int, deque[_Pending]] = {}
-        self._boot = time.perf_counter()
+        self._boot = self.clock()
         self._texts: deque[tuple[int, str]] = deque(maxlen=20)
         self._reset_vehicle()
         self._reset_motion()
@@ -117,7 +138,6 @@ class MavlinkDrive(SafeDrive):
         self._last_zero = 0.0
         self._kick_off_at: float | None = None
         self._supervise = False
-        self._last_estop_tx = 0.0
 
     # --- bookkeeping -------------------------------------------------------------------------
 
@@ -138,7 +158,7 @@ class MavlinkDrive(SafeDrive):
     # --- sending -----------------------------------------------------------------------------
 
     def _time_boot_ms(self) -> int:
-        return int((time.perf_counter() - self._boot) * 1000) & 0xFFFFFFFF
+        return int((self.clock() - self._boot) * 1000) & 0xFFFFFFFF
 
     def _tx(self, fn: str, *args: Any, **kw: Any) -> bool:
         """Call ``conn.mav.<fn>_send``; a failed send is counted, never raised."""
@@ -158,6 +178,15 @@ class MavlinkDrive(SafeDrive):
         self._count("heartbeats_sent")
 
     def _send_motion(self, vx: float, vy: float, w: float) -> None:
+        try:
+            self._encode_motion(vx, vy, w)
+        except ValueError as exc:  # not reachable through the limits; the vehicle must not move on it
+            self._count("encoder_refusals")
+            self._vel = (0.0, 0.0, 0.0)
+            self._encode_motion(0.0, 0.0, 0.0)
+            self._die(f"setpoint refused by the encoder: {exc}", action="zero")
+
+    def _encode_motion(self, vx: float, vy: float, w: float) -> None:
         cfg = self.config
         ts, tc = cfg.target_system, cfg.target_component
         if cfg.motion == "rc_override":
@@ -175,7 +204,7 @@ class MavlinkDrive(SafeDrive):
     def _zero_now(self) -> None:
         self._vel = (0.0, 0.0, 0.0)
         self._send_motion(0.0, 0.0, 0.0)
-        self._last_zero = time.perf_counter()
+        self._last_zero = self.clock()
 
     # --- commands ----------------------------------------------------------------------------
 
@@ -187,7 +216,7 @@ class MavlinkDrive(SafeDrive):
 
     def _submit(self, command: int, params: tuple[float, ...], name: str,
                 on_done: Callable[[int | None], None] | None = None) -> _Pending:  # fmt: skip
-        pend = _Pending(command, params, name, time.perf_counter() + self.config.command_timeout_s, on_done=on_done)
+        pend = _Pending(command, params, name, self.clock() + self.config.command_timeout_s, on_done=on_done)
         with self._lock:
             self._pending.setdefault(command, deque()).append(pend)
         self._send_command(pend)
@@ -200,12 +229,12 @@ class MavlinkDrive(SafeDrive):
             raise RuntimeError("command_blocking() from the I/O thread")
         pend = self._submit(command, tuple(params), name)
         while True:
-            if pend.event.wait(max(0.0, pend.deadline - time.perf_counter()) + 0.001):
+            if self._event_wait(pend.event, max(0.0, pend.deadline - self.clock()) + 0.001):
                 return int(pend.result)  # type: ignore[arg-type]
             with self._lock:
                 if pend.event.is_set():
                     continue
-                if time.perf_counter() < pend.deadline:  # IN_PROGRESS moved the deadline
+                if self.clock() < pend.deadline:  # IN_PROGRESS moved the deadline
                     continue
                 if pend.attempts > self.config.command_retries:
                     self._drop_pending(pend)
@@ -213,7 +242,7 @@ class MavlinkDrive(SafeDrive):
                     raise HardwareError(f"{name}: no COMMAND_ACK after {pend.attempts} attempt(s) "
                                         f"of {self.config.command_timeout_s} s")  # fmt: skip
                 pend.attempts += 1
-                pend.deadline = time.perf_counter() + self.config.command_timeout_s
+                pend.deadline = self.clock() + self.config.command_timeout_s
                 self._count("command_retries")
             self._send_command(pend)
 
@@ -234,14 +263,30 @@ class MavlinkDrive(SafeDrive):
             self._count("commands_rejected")
             raise HardwareError(f"{name} rejected by the vehicle: MAV_RESULT_{p.RESULT_NAMES.get(res, res)}")
 
+    def _event_wait(self, event: threading.Event, timeout: float) -> bool:
+        """Wait for ``event``; without the I/O thread, polling the link on the drive's clock."""
+        if self._threads:
+            return event.wait(timeout)
+        end = self.clock() + timeout
+        while not event.is_set() and self.clock() < end:
+            self.poll(self.clock())
+            if not event.is_set():
+                self.sleep(0.002)
+        return event.is_set()
+
     def _wait_vehicle(self, pred: Callable[[], bool], what: str, timeout: float) -> None:
-        end = time.perf_counter() + timeout
+        end = self.clock() + timeout
         with self._changed:
             while not pred():
-                left = end - time.perf_counter()
+                left = end - self.clock()
                 if left <= 0:
                     raise HardwareError(f"{what} not seen in the vehicle's HEARTBEAT within {timeout} s")
-                self._changed.wait(min(left, 0.05))
+                if self._threads:
+                    self._changed.wait(min(left, 0.05))
+                else:
+                    self.poll(self.clock())
+                    if not pred():
+                        self.sleep(0.002)
 
     def set_mode(self, mode: Mode) -> None:
         """MAV_CMD_DO_SET_MODE, ACK checked, then the HEARTBEAT must show the mode."""
@@ -279,7 +324,7 @@ class MavlinkDrive(SafeDrive):
         if cfg.target_component and m.get_srcComponent() != cfg.target_component:
             self._count("ignored_other_component")
             return
-        now = time.perf_counter()
+        now = self.clock()
         self._count(f"rx_{t.lower()}")
         with self._changed:
             if t == "HEARTBEAT":
@@ -288,10 +333,18 @@ class MavlinkDrive(SafeDrive):
             elif t == "COMMAND_ACK":
                 self._on_ack(m, now)
             elif t == "ATTITUDE":
-                self._att = (m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed)
+                att = (m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed)
+                if not _plausible(att, (ANGLE_MAX,) * 3 + (RATE_MAX,) * 3):
+                    self._ignore_bad_value()
+                    return
+                self._att = att
                 self._att_t = now
             elif t == "LOCAL_POSITION_NED":
-                self._lpos = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
+                lpos = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
+                if not _plausible(lpos, (POSITION_MAX,) * 3 + (SPEED_MAX,) * 3):
+                    self._ignore_bad_value()
+                    return
+                self._lpos = lpos
                 self._lpos_t = now
             elif t == "SYS_STATUS":
                 v = None if m.voltage_battery == 0xFFFF else m.voltage_battery / 1000.0
@@ -305,6 +358,11 @@ class MavlinkDrive(SafeDrive):
                 if m.severity <= cfg.statustext_severity:
                     self._error(f"vehicle: {text}")
 
+    def _ignore_bad_value(self) -> None:
+        """Telemetry with a non-finite or implausible value: ignored, counted, DEGRADED."""
+        self._count("ignored_bad_value")
+        self._degrade()
+
     def _on_heartbeat(self, m: Any, now: float) -> None:
         if m.autopilot == p.MAV_AUTOPILOT_INVALID:  # another companion or GCS on the vehicle's id
             self._count("ignored_non_autopilot_heartbeat")
@@ -314,8 +372,8 @@ class MavlinkDrive(SafeDrive):
         self._custom_mode = int(m.custom_mode)
         self._armed = bool(m.base_mode & p.MAV_MODE_FLAG_SAFETY_ARMED)
         self._system_status = int(m.system_status)
-        if self._estop and not self._armed and not self._estop_confirmed:
-            self._estop_confirmed = True
+        if self._estop and not self._armed:
+            self._confirm_estop(self.config.target_system, now)
         if self._supervise and not self._dead and not self._estop:
             if self._custom_mode != self.mode.custom_mode:
                 self._die(f"vehicle left mode {self.mode.name} for "
@@ -326,7 +384,10 @@ class MavlinkDrive(SafeDrive):
     def _on_ack(self, m: Any, now: float) -> None:
         q = self._pending.get(int(m.command))
         if not q:
-            self._count("ignored_unexpected_ack")
+            if self._estop and m.command == p.CMD_COMPONENT_ARM_DISARM and m.result == p.RESULT_ACCEPTED:
+                self._confirm_estop(self.config.target_system, now)  # the forced disarm was carried out
+            else:
+                self._count("ignored_unexpected_ack")
             return
         pend = q[0]
         if m.result == p.RESULT_IN_PROGRESS:
@@ -344,41 +405,86 @@ class MavlinkDrive(SafeDrive):
     # --- the I/O thread ----------------------------------------------------------------------
 
     def _io_loop(self) -> None:
-        conn = self.conn
-        fd = conn.fd
-        next_hb = time.perf_counter()
         period = min(0.01, self.config.watchdog_s / 4)
+        fd = self.conn.fd
         while not self._io_stop.is_set():
             try:
-                ready, _, _ = select.select([fd], [], [], period)
+                select.select([fd], [], [], period)
             except (OSError, ValueError):
                 if self._io_stop.is_set():
                     break
                 self._count("rx_errors")
-                time.sleep(period)
-                ready = []
-            if ready:
-                for _ in range(RX_BATCH):
-                    try:
-                        data = conn.recv(1024)
-                    except Exception:
-                        self._count("rx_errors")
-                        break
-                    if not data:
-                        break
-                    self._on_bytes(bytes(data) if not isinstance(data, bytes) else data)
-            now = time.perf_counter()
-            if now >= next_hb:
-                self._send_heartbeat()
-                next_hb += self.config.heartbeat_period_s
-                if next_hb < now:
-                    next_hb = now + self.config.heartbeat_period_s
+                self._io_stop.wait(period)
             try:
-                self._periodic(now)
+                self.poll(self.clock())
             except Exception:
                 self._count("handler_errors")
 
-    def _periodic(self, now: float) -> None:
+    def poll(self, now: float) -> None:
+        """One pass of the I/O loop: take what the link received, send our HEARTBEAT when due,
+        and :meth:`supervise`. The I/O thread runs it every ``min(10 ms, watchdog_s / 4)``."""
+        for _ in range(RX_BATCH):
+            try:
+                data = self._receive()
+            except Exception:
+                self._count("rx_errors")
+                break
+            if data is None:
+                break
+            if data:
+                self._on_bytes(data)
+        if now >= self._next_hb:
+            self._send_heartbeat()
+            self._next_hb += self.config.heartbeat_period_s
+            if self._next_hb < now:
+                self._next_hb = now + self.config.heartbeat_period_s
+        try:
+            self.supervise(now)
+        except Exception:
+            self._count("handler_errors")
+
+    def _receive(self) -> bytes | None:
+        """The next datagram (UDP: only from the vehicle's address) or chunk of the stream;
+        ``b""`` for one that was dropped, None when there is nothing more now."""
+        conn = self.conn
+        port = getattr(conn, "port", None) if self._udp else None
+        if port is None:
+            data = conn.recv(1024)
+            return bytes(data) if data else None
+        try:
+            data, addr = port.recvfrom(65535)
+        except (BlockingIOError, InterruptedError):
+            return None
+        except OSError as exc:  # ECONNREFUSED after sending to a closed port, ...
+            if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                return None
+            raise
+        if self._peer is None:
+            if not self._is_vehicle_heartbeat(data):
+                self._count("ignored_before_vehicle")
+                return b""
+            self._peer = addr
+            conn.clients = {addr}  # pymavlink's udpin sends to every address it has heard from
+            conn.clients_last_alive = {addr: 0.0}
+        elif addr != self._peer:
+            self._count("ignored_other_address")
+            return b""
+        return data
+
+    def _is_vehicle_heartbeat(self, data: bytes) -> bool:
+        """``data`` holds an autopilot HEARTBEAT of ``target_system`` (how ``udpin`` learns the
+        vehicle's address)."""
+        for m in p.FrameReader(datagrams=True).feed(data):
+            if (not isinstance(m, p.Bad) and m.get_type() == "HEARTBEAT" and m.get_srcSystem() == self.config.target_system
+                    and m.autopilot != p.MAV_AUTOPILOT_INVALID):  # fmt: skip
+                return True
+        return False
+
+    def supervise(self, now: float) -> None:
+        """The periodic checks (the I/O thread): command retries and timeouts, the kicker's off
+        edge, the e-stop re-sent until confirmed, and while ACTIVE the vehicle's heartbeat (lost
+        for ``heartbeat_timeout_s``: zero, ``on_heartbeat_loss``, DEAD) and the host watchdog
+        (zero setpoint re-sent every ``watchdog_s / 2`` while no write comes)."""
         cfg = self.config
         # command retries and timeouts
         expired: list[_Pending] = []
@@ -407,12 +513,12 @@ class MavlinkDrive(SafeDrive):
             self._kick_off_at = None
             self._kicker(False)
         # the e-stop until the vehicle shows it disarmed
-        if self._estop and not self._estop_confirmed and now - self._last_estop_tx >= ESTOP_RESEND_S:
-            self._send_estop()
+        self._supervise_estop(now)
         if self.lifecycle is not LifecycleState.ACTIVE or not self._supervise:
             return
         # vehicle heartbeat loss
         if not self._dead and (self._hb_last is None or now - self._hb_last > cfg.heartbeat_timeout_s):
+            self._count("heartbeat_timeouts")
             self._die(f"lost the vehicle's heartbeat (none for {cfg.heartbeat_timeout_s} s)", action=cfg.on_heartbeat_loss)
         # host watchdog
         if self._write_overdue(now):
@@ -456,19 +562,32 @@ class MavlinkDrive(SafeDrive):
                 cfg.connection, baud=cfg.baud, source_system=cfg.source_system, source_component=cfg.source_component)
         except Exception as exc:
             raise HardwareError(f"cannot open MAVLink connection {cfg.connection!r}: {exc}") from exc
-        self._reader = p.FrameReader(datagrams=p.is_datagram(self.conn))
-        self._boot = time.perf_counter()
+        self._udp = p.is_datagram(self.conn)
+        self._reader = p.FrameReader(datagrams=self._udp)
+        self._peer = None
+        if self._udp and not getattr(self.conn, "udp_server", True):  # udpout: the address we send to
+            host, port = self.conn.destination_addr
+            try:
+                self._peer = (socket.gethostbyname(host), int(port))
+            except OSError as exc:
+                self.conn.close()
+                self.conn = None
+                raise HardwareError(f"cannot resolve the vehicle's address {host!r}: {exc}") from exc
+        self._boot = self.clock()
+        self._next_hb = self.clock()
         self._reset_vehicle()
         self._io_stop.clear()
-        self._io_thread = threading.Thread(target=self._io_loop, name="modlearn-mavlink-io", daemon=True)
-        self._io_thread.start()
+        if self._threads:
+            self._io_thread = threading.Thread(target=self._io_loop, name="modlearn-mavlink-io", daemon=True)
+            self._io_thread.start()
 
     def on_activate(self) -> None:
         cfg = self.config
         self._rearm()
-        start = time.perf_counter()
+        start = self.clock()
         self._wait_vehicle(lambda: self._hb_last is not None and self._hb_last >= start - cfg.heartbeat_timeout_s,
                            f"a HEARTBEAT from system {cfg.target_system}", cfg.startup_timeout_s)  # fmt: skip
+        found = self._custom_mode  # the mode the vehicle is left in if activation fails
         if cfg.telemetry_rate_hz > 0:
             us = 1e6 / cfg.telemetry_rate_hz
             for msg_id in (p.MSG_ATTITUDE, p.MSG_LOCAL_POSITION_NED):
@@ -482,12 +601,19 @@ class MavlinkDrive(SafeDrive):
             self.set_mode(self.mode)
             if cfg.arm:
                 self.set_armed(True)
-        except HardwareError:
+        except HardwareError as exc:
             self._zero_now()
             if cfg.motion == "rc_override":
                 self._tx("rc_channels_override", cfg.target_system, cfg.target_component, *p.rc_release_channels(cfg.rc))
+            if found is not None and self._custom_mode != found:
+                back = resolve_mode(cfg.firmware, found)
+                try:  # leave the vehicle as it was found
+                    self.set_mode(back)
+                except HardwareError as exc2:
+                    raise HardwareError(f"{exc}; the vehicle stays in {mode_name(cfg.firmware, self._custom_mode)}: "
+                                        f"{exc2}") from exc  # fmt: skip
             raise
-        self._last_write = time.perf_counter()
+        self._last_write = self.clock()
         self._supervise = True
 
     def _count_interval(self, result: int | None) -> None:
@@ -502,7 +628,7 @@ class MavlinkDrive(SafeDrive):
             steps.append(("hold", lambda: self.set_mode(self.hold)))
         if cfg.arm and cfg.disarm_on_deactivate:
             steps.append(("disarm", lambda: self.set_armed(False)))
-        alive = self._hb_last is not None and time.perf_counter() - self._hb_last <= cfg.heartbeat_timeout_s
+        alive = self._hb_last is not None and self.clock() - self._hb_last <= cfg.heartbeat_timeout_s
         for what, step in steps:
             if not alive:  # nobody to answer: send once, do not wait
                 if what == "hold":
@@ -541,12 +667,14 @@ class MavlinkDrive(SafeDrive):
     def read(self, now: float | None = None) -> None:
         if self.lifecycle is LifecycleState.UNCONFIGURED:
             raise LifecycleError("MavlinkDrive.read() before configure()")
-        now = time.perf_counter() if now is None else now
+        now = self.clock() if now is None else now
+        if not self._threads:
+            self.poll(now)
         if self._io_thread is not None and not self._io_thread.is_alive() and not self._dead:
             self._die("the MAVLink I/O thread ended", action="zero")
         with self._lock:
             att, lpos = self._att, self._lpos
-            fresh = lpos is not None and att is not None and time.perf_counter() - self._lpos_t <= TELEMETRY_STALE_S
+            fresh = lpos is not None and att is not None and self.clock() - self._lpos_t <= TELEMETRY_STALE_S
         if fresh:
             yaw = att[2]
             vx, vy, w = p.ned_to_body(lpos[3], lpos[4], yaw, att[5])
@@ -564,13 +692,13 @@ class MavlinkDrive(SafeDrive):
 
     def write(self, now: float | None = None) -> None:
         self._require_active("write")
-        now = time.perf_counter() if now is None else now
+        now = self.clock() if now is None else now
         stopped = self._stopped
         self._vel = vel = self._limited_velocity(now, stopped)
         self._send_motion(*vel)
         if self._kick_due(now, stopped, self.config.kicker.min_interval_s):
             self._kicker(True)
-            self._kick_off_at = time.perf_counter() + self.config.kicker.pulse_s
+            self._kick_off_at = self.clock() + self.config.kicker.pulse_s
         self._mark_written()
 
     def _kicker(self, on: bool) -> None:
@@ -597,17 +725,17 @@ class MavlinkDrive(SafeDrive):
     # --- commands from any thread ------------------------------------------------------------
 
     def _send_estop(self) -> None:
-        self._last_estop_tx = time.perf_counter()
         self._zero_now()
         prm = (0.0, float(p.FORCE_ARM_DISARM)) + (0.0,) * 5
         self._tx("command_long", self.config.target_system, self.config.target_component,
                  p.CMD_COMPONENT_ARM_DISARM, 0, *prm)  # fmt: skip
 
-    def estop(self, reason: str = "estop") -> None:
-        self._estop_confirmed = False  # until the vehicle shows it disarmed
-        super().estop(reason)
+    def _estop_units(self) -> tuple[int, ...]:
+        return (self.config.target_system,)
 
-    def _estop_now(self) -> None:
+    def _estop_now(self, units: tuple[Any, ...]) -> None:
+        """Zero setpoint and a forced disarm (``estop_repeats`` times); confirmed by a HEARTBEAT
+        that shows the vehicle disarmed or the disarm's COMMAND_ACK ACCEPTED."""
         if self.conn is None:
             return
         for _ in range(self.config.estop_repeats):
@@ -618,7 +746,7 @@ class MavlinkDrive(SafeDrive):
         mode, status texts)."""
         with self._lock:
             att, lpos, (v, a, pct) = self._att, self._lpos, self._battery
-            age = None if self._hb_last is None else time.perf_counter() - self._hb_last
+            age = None if self._hb_last is None else self.clock() - self._hb_last
             cm = self._custom_mode
             return Telemetry(
                 heartbeat_age_s=age,

@@ -70,9 +70,35 @@ TM_YAW_RATE = 2048
 #: velocity and yaw rate used; position, acceleration and yaw ignored (0x05C7)
 TYPE_MASK_VELOCITY_YAW_RATE = TM_X | TM_Y | TM_Z | TM_AX | TM_AY | TM_AZ | TM_YAW
 
-RC_IGNORE = 0xFFFF  #: RC_CHANNELS_OVERRIDE: leave this channel alone
-RC_RELEASE = 0  #: RC_CHANNELS_OVERRIDE chan1..8: hand the channel back to the RC receiver
+# RC_CHANNELS_OVERRIDE (https://mavlink.io/en/messages/common.html#RC_CHANNELS_OVERRIDE): "note carefully
+# the semantic differences between the first 8 channels and the subsequent channels":
+# chan1..8: UINT16_MAX = ignore, 0 = release back to the RC radio;
+# chan9..18: 0 or UINT16_MAX = ignore, UINT16_MAX-1 = release.
+RC_IGNORE = 0xFFFF  #: chan1..18: leave this channel alone
+RC_IGNORE_HIGH = 0  #: chan9..18: also "ignore"
+RC_RELEASE = 0  #: chan1..8: hand the channel back to the RC receiver
+RC_RELEASE_HIGH = 0xFFFE  #: chan9..18: hand the channel back to the RC receiver
 N_RC = 18
+
+
+def rc_release_value(channel: int) -> int:
+    """The value that releases RC ``channel`` (1..18) back to the RC radio."""
+    return RC_RELEASE if channel <= 8 else RC_RELEASE_HIGH
+
+
+def rc_meaning(channel: int, value: int) -> str:
+    """``"ignore"``, ``"release"`` or ``"pwm"``: what ``value`` on RC ``channel`` (1..18) asks."""
+    if channel <= 8:
+        return "ignore" if value == RC_IGNORE else ("release" if value == RC_RELEASE else "pwm")
+    return "ignore" if value in (RC_IGNORE, RC_IGNORE_HIGH) else ("release" if value == RC_RELEASE_HIGH else "pwm")
+
+
+def _finite(name: str, *values: float) -> None:
+    """Encoders refuse a non-finite value (``ValueError``) instead of mapping it: ``min(1.0, nan)``
+    is 1.0, full stick."""
+    for v in values:
+        if not math.isfinite(float(v)):
+            raise ValueError(f"{name}: non-finite value {v!r}")
 
 
 def mavlink2() -> Any:
@@ -87,12 +113,14 @@ def mavlink2() -> Any:
 
 def position_target_fields(vx: float, vy: float, omega: float) -> dict[str, Any]:
     """SET_POSITION_TARGET_LOCAL_NED fields for a body velocity (FLU in, FRD out)."""
+    _finite("SET_POSITION_TARGET_LOCAL_NED", vx, vy, omega)
     return {"coordinate_frame": MAV_FRAME_BODY_NED, "type_mask": TYPE_MASK_VELOCITY_YAW_RATE,
             "x": 0.0, "y": 0.0, "z": 0.0, "vx": float(vx), "vy": -float(vy), "vz": 0.0,
             "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": 0.0, "yaw_rate": -float(omega)}  # fmt: skip
 
 
 def _pwm(fraction: float, rc: RcOverrideConfig, reverse: bool) -> int:
+    _finite("RC_CHANNELS_OVERRIDE", fraction)
     f = max(-1.0, min(1.0, -fraction if reverse else fraction))
     span = (rc.pwm_max - rc.pwm_trim) if f >= 0 else (rc.pwm_trim - rc.pwm_min)
     return int(round(rc.pwm_trim + f * span))
@@ -110,7 +138,7 @@ def _fraction(pwm: int, rc: RcOverrideConfig, reverse: bool) -> float:
 def rc_override_channels(vx: float, vy: float, omega: float, rc: RcOverrideConfig) -> list[int]:
     """The 18 RC_CHANNELS_OVERRIDE values: throttle (vx), lateral (right = -vy), steering
     (right = -omega); every other channel ignored."""
-    ch = [RC_IGNORE] * 8 + [0] * 10  # chan9..18: 0 also means ignore
+    ch = [RC_IGNORE] * 8 + [RC_IGNORE_HIGH] * 10
     ch[rc.throttle_channel - 1] = _pwm(vx / rc.full_speed, rc, rc.reverse_throttle)
     ch[rc.lateral_channel - 1] = _pwm(-vy / rc.full_speed, rc, rc.reverse_lateral)
     ch[rc.steering_channel - 1] = _pwm(-omega / rc.full_omega, rc, rc.reverse_steering)
@@ -118,9 +146,10 @@ def rc_override_channels(vx: float, vy: float, omega: float, rc: RcOverrideConfi
 
 
 def rc_release_channels(rc: RcOverrideConfig) -> list[int]:
-    ch = [RC_IGNORE] * 8 + [0] * 10
+    """Our three channels released back to the RC radio, every other one ignored."""
+    ch = [RC_IGNORE] * 8 + [RC_IGNORE_HIGH] * 10
     for c in (rc.throttle_channel, rc.lateral_channel, rc.steering_channel):
-        ch[c - 1] = RC_RELEASE if c <= 8 else RC_IGNORE
+        ch[c - 1] = rc_release_value(c)
     return ch
 
 
@@ -129,7 +158,7 @@ def rc_body_velocity(channels: list[int], rc: RcOverrideConfig) -> tuple[float |
 
     def get(c: int, reverse: bool) -> float | None:
         v = channels[c - 1]
-        return None if v in (0, RC_IGNORE) else _fraction(v, rc, reverse)
+        return _fraction(v, rc, reverse) if rc_meaning(c, v) == "pwm" else None
 
     t, lat, st = get(rc.throttle_channel, rc.reverse_throttle), get(rc.lateral_channel, rc.reverse_lateral), \
         get(rc.steering_channel, rc.reverse_steering)  # fmt: skip
@@ -138,6 +167,7 @@ def rc_body_velocity(channels: list[int], rc: RcOverrideConfig) -> tuple[float |
 
 
 def _axis(fraction: float) -> int:
+    _finite("MANUAL_CONTROL", fraction)
     return int(round(max(-1.0, min(1.0, fraction)) * 1000))
 
 

@@ -85,6 +85,7 @@ class FakeVehicle:
         # records
         self.received: Counter[str] = Counter()
         self.ignored: Counter[str] = Counter()
+        self.released_channels: set[int] = set()  #: of the last RC override: ours released to the radio
         self.motion_log: deque[tuple[float, str, dict[str, Any]]] = deque(maxlen=2000)
         self.commands: list[tuple[int, tuple[float, ...], int]] = []  # (command, params, confirmation)
         self.gcs_heartbeats = 0
@@ -301,9 +302,10 @@ class FakeVehicle:
             ch = [fields[f"chan{i}_raw"] for i in range(1, p.N_RC + 1)]
             vx, vy, w = p.rc_body_velocity(ch, self.dcfg.rc)
             ox, oy, ow = self.target
-            released = [ch[c - 1] == p.RC_RELEASE for c in (self.dcfg.rc.throttle_channel, self.dcfg.rc.lateral_channel,
-                                                             self.dcfg.rc.steering_channel)]  # fmt: skip
-            vals = [ox if v is None else v for v, o in zip((vx, vy, w), (ox, oy, ow), strict=True)]
+            ours = (self.dcfg.rc.throttle_channel, self.dcfg.rc.lateral_channel, self.dcfg.rc.steering_channel)
+            released = [p.rc_meaning(c, ch[c - 1]) == "release" for c in ours]
+            self.released_channels = {c for c, r in zip(ours, released, strict=True) if r}
+            vals = [o if v is None else v for v, o in zip((vx, vy, w), (ox, oy, ow), strict=True)]
             vals = [0.0 if r else v for v, r in zip(vals, released, strict=True)]
             self._set_target(vals[0], vals[1], vals[2], now)
         elif t == "MANUAL_CONTROL":
