@@ -18,3 +18,179 @@ def channel() -> str:
 @pytest.fixture(autouse=True)
 def no_thread_left(modlearn_no_thread_left):
     """Every thread a test started must have been joined when it ends (modlearn's test kit)."""
+
+
+# --- ODrive CAN Simple axes on simulated time ------------------------------------------------------
+#
+# Written from the public protocol (https://docs.odriverobotics.com/v/latest/manual/can-protocol.html),
+# with struct and not the plugin's DBC or emulator, so that the drive is tested against the
+# protocol and not against itself. Frame id = node_id << 5 | cmd_id (11 bit); little endian.
+#   0x001 Heartbeat (axis -> host, 8 bytes): Axis_Error u32, Axis_State u8, Procedure_Result u8,
+#         Trajectory_Done_Flag u8, reserved u8
+#   0x002 Estop (host -> axis, 0 bytes): axis to IDLE with ESTOP_REQUESTED
+#   0x007 Set_Axis_State (u32 requested state; 1 IDLE, 8 CLOSED_LOOP_CONTROL)
+#   0x009 Get_Encoder_Estimates (axis -> host, 8 bytes): Pos_Estimate f32 [rev], Vel_Estimate f32 [rev/s]
+#   0x00B Set_Controller_Mode (u32 control mode, u32 input mode)
+#   0x00D Set_Input_Vel (f32 Input_Vel [rev/s], f32 Input_Torque_FF [Nm])
+#   0x018 Clear_Errors
+
+import struct  # noqa: E402
+from collections import deque  # noqa: E402
+
+import can  # noqa: E402
+
+HEARTBEAT, ESTOP, SET_AXIS_STATE, ENCODER, SET_CONTROLLER_MODE, SET_INPUT_VEL, CLEAR_ERRORS = 1, 2, 7, 9, 11, 13, 24
+IDLE, CLOSED_LOOP = 1, 8
+ESTOP_REQUESTED = 0x4000
+
+
+class SimAxis:
+    def __init__(self) -> None:
+        self.state, self.error, self.vel, self.pos = IDLE, 0, 0.0, 0.0
+
+
+class SimODrive:
+    """ODrive axes (one per node) answering the host at once, sending Heartbeat every
+    ``heartbeat_s`` and Get_Encoder_Estimates every ``encoder_s`` of the simulated clock.
+
+    Fault injection: ``silent`` (nodes that send nothing), ``drop_estop`` (nodes that ignore
+    Estop), ``refuse_closed_loop`` (nodes that stay IDLE when asked for closed loop),
+    :meth:`inject` (any frame to the host), :meth:`set_state`."""
+
+    def __init__(self, clock, nodes=(0, 1, 2), heartbeat_s: float = 0.01, encoder_s: float = 0.01) -> None:
+        self.clock, self.nodes = clock, tuple(nodes)
+        self.axes = {n: SimAxis() for n in self.nodes}
+        self.heartbeat_s, self.encoder_s = heartbeat_s, encoder_s
+        self.silent: set[int] = set()
+        self.drop_estop: set[int] = set()
+        self.refuse_closed_loop: set[int] = set()
+        self.to_host: deque = deque()
+        self.from_host: list[tuple[float, can.Message]] = []  # (time, frame)
+        self._next_hb = self._next_enc = clock()
+        self._last = clock()
+
+    def bus(self) -> SimBus:
+        return SimBus(self)
+
+    # host -> axes
+    def receive(self, msg: can.Message) -> None:
+        self.step()
+        self.from_host.append((self.clock(), msg))
+        node, cmd = msg.arbitration_id >> 5, msg.arbitration_id & 0x1F
+        ax = self.axes.get(node)
+        if ax is None or msg.is_extended_id:
+            return
+        data = bytes(msg.data)
+        if cmd == ESTOP and node not in self.drop_estop:
+            ax.state, ax.vel = IDLE, 0.0
+            ax.error |= ESTOP_REQUESTED
+        elif cmd == SET_AXIS_STATE and len(data) >= 4:
+            want = struct.unpack_from("<I", data)[0]
+            if want == CLOSED_LOOP and ax.error == 0 and node not in self.refuse_closed_loop:
+                ax.state = CLOSED_LOOP
+            elif want == IDLE:
+                ax.state, ax.vel = IDLE, 0.0
+        elif cmd == SET_INPUT_VEL and len(data) == 8 and ax.state == CLOSED_LOOP:
+            ax.vel = struct.unpack("<ff", data)[0]
+        elif cmd == CLEAR_ERRORS:
+            ax.error = 0
+
+    def velocities(self, since: float = -float("inf")) -> list[tuple[float, int, float, float]]:
+        """(time, node, Input_Vel [rev/s], torque) of every Set_Input_Vel the host sent."""
+        out = []
+        for t, m in self.from_host:
+            if m.arbitration_id & 0x1F == SET_INPUT_VEL and t >= since:
+                v, tq = struct.unpack("<ff", bytes(m.data))
+                out.append((t, m.arbitration_id >> 5, v, tq))
+        return out
+
+    def sent(self, cmd: int, since: float = -float("inf")) -> list[tuple[float, int]]:
+        return [(t, m.arbitration_id >> 5) for t, m in self.from_host if m.arbitration_id & 0x1F == cmd and t >= since]
+
+    # axes -> host
+    def heartbeat(self, node: int) -> can.Message:
+        ax = self.axes[node]
+        return can.Message(arbitration_id=node << 5 | HEARTBEAT, is_extended_id=False,
+                           data=struct.pack("<IBBBB", ax.error, ax.state, 0, 1, 0))  # fmt: skip
+
+    def inject(self, arbitration_id: int, data: bytes, **kw) -> None:
+        self.to_host.append(can.Message(arbitration_id=arbitration_id, data=data, **{"is_extended_id": False, **kw}))
+
+    def set_state(self, node: int, state: int, error: int = 0) -> None:
+        self.axes[node].state, self.axes[node].error = state, error
+
+    def step(self) -> None:
+        now = self.clock()
+        dt, self._last = now - self._last, now
+        for ax in self.axes.values():
+            ax.pos += ax.vel * dt
+        while self._next_hb <= now:
+            self.to_host.extend(self.heartbeat(n) for n in self.nodes if n not in self.silent)
+            self._next_hb += self.heartbeat_s
+        while self._next_enc <= now:
+            self.to_host.extend(
+                can.Message(arbitration_id=n << 5 | ENCODER, is_extended_id=False,
+                            data=struct.pack("<ff", self.axes[n].pos, self.axes[n].vel))
+                for n in self.nodes if n not in self.silent)  # fmt: skip
+            self._next_enc += self.encoder_s
+
+
+class SimBus(can.BusABC):
+    """The host's end of a :class:`SimODrive` (a python-can bus)."""
+
+    def __init__(self, sim: SimODrive) -> None:
+        self.sim = sim
+        super().__init__(channel="sim")
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.sim.receive(msg)
+
+    def _recv_internal(self, timeout: float | None):
+        self.sim.step()
+        return (self.sim.to_host.popleft() if self.sim.to_host else None), False
+
+    def shutdown(self) -> None:
+        super().shutdown()
+
+
+@pytest.fixture
+def sim_odrive():
+    """A factory: ``sim_odrive(clock, **kw)`` -> SimODrive."""
+    return SimODrive
+
+
+class SimGeneric(SimODrive):
+    """The generic controller (the plugin's own protocol, ``dbc/generic.dbc``) on simulated time:
+    armed by HOST_HEARTBEAT Arm=1, STATUS every ``heartbeat_s``, WHEEL_CMD recorded."""
+
+    def __init__(self, clock, config, heartbeat_s: float = 0.01) -> None:
+        from modlearn_hw_can import protocol as p
+
+        super().__init__(clock, (0,), heartbeat_s, 1e9)
+        self.p, self.codec = p, p.make_codec(config)
+        self.armed, self.estop, self.commands = False, False, []
+
+    def receive(self, msg: can.Message) -> None:
+        self.from_host.append((self.clock(), msg))
+        try:
+            f = self.codec.decode(msg, self.p.DEVICE)
+        except self.p.Ignored:
+            return
+        if f.name == "HOST_HEARTBEAT":
+            self.armed = bool(f.signals["Arm"]) and not self.estop
+        elif f.name == "ESTOP":
+            self.estop, self.armed = True, False
+        elif f.name == "WHEEL_CMD":
+            self.commands.append((self.clock(), [f.signals[f"Wheel{i}_Vel"] for i in range(3)]))
+
+    def step(self) -> None:
+        now = self.clock()
+        while self._next_hb <= now:
+            state = self.p.STATE_ESTOP if self.estop else (self.p.STATE_ARMED if self.armed else self.p.STATE_IDLE)
+            self.to_host.append(self.codec.status(state, 0, 0, 0, 0))
+            self._next_hb += self.heartbeat_s
+
+
+@pytest.fixture
+def sim_generic():
+    return SimGeneric

@@ -173,8 +173,13 @@ class CanDrive(SafeDrive):
 
     def _pump(self) -> None:
         """Without threads: take what the bus received (at most ``rx_queue`` frames)."""
+        if not self._threads:
+            self._on_frames_now()
+
+    def _on_frames_now(self) -> None:
+        """What the receive thread does with the frames the bus has now (tests on simulated time)."""
         bus = self.bus
-        if bus is None or self._threads:
+        if bus is None:
             return
         for _ in range(self.config.rx_queue):
             try:
@@ -468,18 +473,21 @@ class CanDrive(SafeDrive):
             t = min(t, min(self._hb_seen.get(n, now) for n in self.nodes) + self.config.heartbeat_timeout_s)
         return t
 
-    def _supervisor(self) -> None:
-        """The supervisor thread: :meth:`supervise` at the next deadline, at least every
-        ``watchdog_s / 4``."""
+    def supervisor_pass(self) -> float:
+        """One pass of the supervisor thread: :meth:`supervise` now; returns the seconds until
+        the next pass (the next deadline, at most ``watchdog_s / 4``)."""
         period = self.config.watchdog_s / 4
-        while not self._wd_stop.is_set():
-            try:
-                self.supervise(self.clock())
-                wait = self.next_deadline(self.clock()) - self.clock()
-            except Exception:
-                self._count("supervisor_errors")
-                wait = period
-            self._wd_stop.wait(min(max(wait, 0.0002), period))
+        try:
+            self.supervise(self.clock())
+            wait = self.next_deadline(self.clock()) - self.clock()
+        except Exception:
+            self._count("supervisor_errors")
+            wait = period
+        return min(max(wait, 0.0002), period)
+
+    def _supervisor(self) -> None:
+        while not self._wd_stop.wait(self.supervisor_pass()):
+            pass
 
     # --- commands from any thread ------------------------------------------------------------
 

@@ -1,0 +1,345 @@
+"""The CAN drive's safety on simulated time (SimClock), against ODrive CAN Simple axes written
+from the public protocol (conftest.SimODrive): the whole command path and the feedback path as
+property tests, and one fault test per item found in the drive (issue: hardware safety)."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import can
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from modlearn.hardware import BodyVelocity, HardwareError, Health, SimClock, within_limits
+from modlearn_hw_can import protocol as proto
+from modlearn_hw_can.config import CanDriveConfig
+from modlearn_hw_can.drive import FEEDBACK_MARGIN, CanDrive
+
+NODES = (0, 1, 2)
+HB, ESTOP, SET_STATE, ENC, VEL = 1, 2, 7, 9, 13
+
+any_float = st.one_of(st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True),
+                      st.sampled_from([math.inf, -math.inf, math.nan, 1e308, -1e308, 1.7e308, 5e-324]))  # fmt: skip
+f32 = st.one_of(st.floats(width=32, allow_nan=True, allow_infinity=True, allow_subnormal=True),
+                st.sampled_from([math.inf, -math.inf, math.nan, 3.4e38, -3.4e38, 1.4e-45]))
+SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+
+
+def make(sim_odrive, profile: str = "odrive", **cfg):
+    clock = SimClock(10.0)
+    sim = sim_odrive(clock, NODES)
+    config = CanDriveConfig(profile=profile, **cfg)
+    d = CanDrive(config, bus_factory=sim.bus, threads=False, clock=clock)
+    d.configure()
+    d.activate()
+    return clock, sim, d
+
+
+def cycle(d: CanDrive, clock: SimClock, v: BodyVelocity = BodyVelocity(), dt: float = 0.01) -> None:
+    clock.advance(dt)
+    d.read()
+    d.command(v)
+    d.write()
+
+
+def run_threads(d: CanDrive, clock: SimClock, seconds: float, step: float = 0.0001) -> None:
+    """The drive's two threads on simulated time: the receive thread takes each frame as it
+    comes (every ``step``), the supervisor runs when :meth:`CanDrive.supervisor_pass` says;
+    no control loop (it is stalled)."""
+    end, next_pass = clock() + seconds, clock()
+    while clock() < end:
+        d._on_frames_now()
+        if clock() >= next_pass:
+            next_pass = clock() + d.supervisor_pass()
+        clock.advance(step)
+
+
+def motor_limit(d: CanDrive) -> float:
+    return d.config.limits.max_motor_speed * (1 + 1e-9)
+
+
+# --- the whole command path --------------------------------------------------------------------
+
+
+@settings(max_examples=60, **SETTINGS)
+@given(cmds=st.lists(st.tuples(any_float, any_float, any_float, st.floats(0, 0.2)), min_size=1, max_size=25))
+def test_odrive_command_path_sends_only_finite_in_limit_speeds(sim_odrive, cmds):
+    """command -> limits -> IK -> encoder -> frame bytes, decoded back as an axis would."""
+    clock, sim, d = make(sim_odrive)
+    try:
+        since = clock()
+        for vx, vy, w, dt in cmds:
+            clock.advance(dt)
+            d.read()
+            v = BodyVelocity(vx, vy, w)
+            if v.is_finite():
+                d.command(v)
+            else:
+                with pytest.raises(ValueError):
+                    d.command(v)
+            d.write()
+            assert within_limits(d._vel, d.config.limits)
+        frames = sim.velocities(since)
+        assert len(frames) >= len(cmds) * len(NODES)  # every cycle sent a command to every axis
+        for _, node, rev_s, torque in frames:
+            assert node in NODES and torque == 0.0
+            assert math.isfinite(rev_s) and abs(rev_s * 2 * math.pi) <= motor_limit(d) * (1 + 1e-6)  # f32 rounding
+        assert d.health is not Health.DEAD
+    finally:
+        d.close()
+
+
+@settings(max_examples=40, **SETTINGS)
+@given(cmds=st.lists(st.tuples(any_float, any_float, any_float, st.floats(0, 0.2)), min_size=1, max_size=15))
+def test_generic_command_path_sends_only_finite_in_limit_speeds(sim_generic, cmds):
+    """The generic controller's WHEEL_CMD, decoded with its DBC as the controller does."""
+    clock = SimClock()
+    cfg = CanDriveConfig(profile="generic")
+    sim = sim_generic(clock, cfg)
+    d = CanDrive(cfg, bus_factory=sim.bus, threads=False, clock=clock)
+    d.configure()
+    d.activate()
+    try:
+        for vx, vy, w, dt in cmds:
+            clock.advance(dt)
+            d.read()
+            v = BodyVelocity(vx, vy, w)
+            if v.is_finite():
+                d.command(v)
+            d.write()
+        assert len(sim.commands) >= len(cmds)
+        lim = cfg.limits.max_motor_speed + 0.01  # the DBC's 0.01 rad/s resolution
+        assert all(math.isfinite(x) and abs(x) <= lim for _, speeds in sim.commands for x in speeds)
+    finally:
+        d.close()
+
+
+@pytest.mark.parametrize("profile", ["generic", "odrive"])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e308, 61.0])
+def test_encoders_refuse_non_finite_or_over_limit_speeds(profile, bad):
+    codec = proto.make_codec(CanDriveConfig(profile=profile))
+    with pytest.raises(ValueError, match="not finite or above the limit"):
+        codec.wheels([0.0, bad, 0.0])
+
+
+# --- the feedback path ---------------------------------------------------------------------------
+
+ids = st.one_of(st.integers(0, 0x7FF), st.sampled_from([n << 5 | c for n in (*NODES, 5) for c in (HB, ENC, ESTOP, VEL)]))
+payloads = st.one_of(
+    st.binary(max_size=8),
+    st.tuples(f32, f32).map(lambda t: struct.pack("<ff", *t)),
+    st.tuples(st.integers(0, 2**32 - 1), st.integers(0, 255)).map(lambda t: struct.pack("<IBBBB", t[0], t[1], 0, 0, 0)),
+)
+frames = st.tuples(ids, payloads, st.sampled_from(["data"] * 8 + ["extended", "remote", "error"]))
+
+
+def classify(fid: int, data: bytes, kind: str, d: CanDrive) -> tuple[str, bool, bool]:
+    """What a correct host does with a frame: (counter, degrades, kills) -- written from the
+    protocol, independently of the drive's decoder."""
+    if kind == "error":
+        return "ignored_error_frame", bool(fid & proto.CAN_ERR_BUSOFF), False
+    if kind == "extended":
+        return "ignored_extended_id", False, False
+    if kind == "remote":
+        return "ignored_remote", False, False
+    node, cmd = fid >> 5, fid & 0x1F
+    if cmd not in (HB, ENC):
+        return "ignored_unknown_id", False, False
+    if node not in NODES:
+        return "ignored_foreign_node", False, False
+    if len(data) != 8:
+        return "ignored_bad_length", True, False
+    if cmd == ENC:
+        pos, vel = struct.unpack("<ff", data)
+        ok = math.isfinite(pos) and math.isfinite(vel) and abs(vel) * 2 * math.pi <= FEEDBACK_MARGIN * 60.0
+        return ("feedback", False, False) if ok else ("ignored_bad_value", True, False)
+    err, state = struct.unpack_from("<IB", data)
+    if state > 14:
+        return "ignored_bad_value", True, False
+    return "heartbeat", False, err != 0 or state != 8
+
+
+def message(fid: int, data: bytes, kind: str) -> can.Message:
+    if kind == "remote":
+        return can.Message(arbitration_id=fid, is_remote_frame=True, dlc=len(data), is_extended_id=False)
+    return can.Message(arbitration_id=fid | (0x10000000 if kind == "extended" else 0), data=data,
+                       is_extended_id=kind == "extended", is_error_frame=kind == "error")  # fmt: skip
+
+
+@settings(max_examples=80, **SETTINGS)
+@given(batch=st.lists(st.lists(frames, max_size=6), min_size=1, max_size=12))
+def test_any_frame_under_any_id_never_raises_and_health_says_what_happened(sim_odrive, batch):
+    clock, sim, d = make(sim_odrive)
+    try:
+        expect: dict[str, int] = {}
+        degraded = dead = False
+        before = dict(d.status().counters)
+        since = clock()
+        for group in batch:
+            for fid, data, kind in group:
+                key, deg, kill = classify(fid, data, kind, d)
+                expect[key] = expect.get(key, 0) + 1
+                degraded |= deg
+                dead |= kill
+                sim.to_host.append(message(fid, data, kind))
+            cycle(d, clock, BodyVelocity(0.2, 0.1, 0.3))  # read() must not raise
+            st_ = d.status()
+            assert all(math.isfinite(v) for v in (st_.odometry.x, st_.odometry.y, st_.odometry.theta,
+                                                  *st_.odometry.velocity.as_tuple(), *st_.wheel_speeds))  # fmt: skip
+        c = d.status().counters
+        for key, n in expect.items():
+            if key.startswith("ignored_"):
+                assert c.get(key, 0) - before.get(key, 0) == n, key
+        assert (d.health is Health.DEAD) == dead, d.status().errors
+        if degraded and not dead:
+            assert d.health is Health.DEGRADED
+        if not degraded and not dead:
+            assert d.health is Health.OK, d.status().errors
+        assert len({t for t, *_ in sim.velocities(since)}) == len(batch)  # every cycle sent its commands
+    finally:
+        d.close()
+
+
+# --- one fault test per item found -------------------------------------------------------------
+
+
+def test_item1_a_huge_command_is_clamped_and_zero_commands_bring_the_wheels_back(sim_odrive):
+    clock, sim, d = make(sim_odrive)
+    try:
+        cycle(d, clock, BodyVelocity(1.5e308, 0, 0))
+        cycle(d, clock, BodyVelocity(1.7e308, 0, 0))
+        assert all(math.isfinite(v) for _, _, v, _ in sim.velocities())
+        t = clock()
+        for _ in range(50):
+            cycle(d, clock, BodyVelocity())
+        assert all(v == 0.0 for _, _, v, _ in sim.velocities(t + 0.1))
+    finally:
+        d.close()
+
+
+@pytest.mark.parametrize("bad", [math.inf, -math.inf, math.nan, 1e30])
+def test_item2_a_non_finite_encoder_estimate_is_ignored_counted_and_degrades(sim_odrive, bad):
+    clock, sim, d = make(sim_odrive)
+    try:
+        for _ in range(3):
+            cycle(d, clock, BodyVelocity(0.3, 0, 0.5))
+        sim.inject(1 << 5 | ENC, struct.pack("<ff", 0.0, bad))
+        for _ in range(20):
+            cycle(d, clock, BodyVelocity(0.3, 0, 0.5))
+        st_ = d.status()
+        assert st_.counters["ignored_bad_value"] == 1 and st_.health is Health.DEGRADED
+        assert all(math.isfinite(v) for v in (st_.odometry.x, st_.odometry.theta, *st_.wheel_speeds))
+        assert st_.odometry.velocity.vx == pytest.approx(0.3, abs=1e-3)  # the good frames after it are used
+    finally:
+        d.close()
+
+
+def test_item3_estop_is_resent_to_the_node_that_drops_it_then_dead(sim_odrive):
+    clock, sim, d = make(sim_odrive, estop_repeats=1)
+    try:
+        cycle(d, clock, BodyVelocity(0.3, 0, 0))
+        sim.drop_estop = {2}
+        t0 = clock()
+        d.estop("test")
+        run_threads(d, clock, 0.2)
+        assert not d.estop_confirmed and d.status().counters["estop_unconfirmed_nodes"] == 1
+        assert sorted(n for t, n in sim.sent(ESTOP, t0) if t == t0) == [0, 1, 2]  # at once, to every node
+        resent = [t for t, n in sim.sent(ESTOP, t0 + 1e-9)]
+        assert {n for t, n in sim.sent(ESTOP, t0 + 1e-9)} == {2}  # then only to the one that has not confirmed
+        gaps = [b - a for a, b in zip([t0, *resent], resent, strict=False)]
+        assert all(g == pytest.approx(d.estop_resend_s, abs=3e-4) for g in gaps)
+        assert d.health is not Health.DEAD
+        run_threads(d, clock, 0.35)
+        assert d.health is Health.DEAD and "e-stop not confirmed by 2 within 0.5 s" in d.status().errors
+        assert all(v == 0.0 for _, _, v, _ in sim.velocities(t0 + 1e-9))
+    finally:
+        d.close()
+
+
+def test_item3_estop_confirmed_only_when_every_node_shows_idle(sim_odrive):
+    clock, sim, d = make(sim_odrive)
+    try:
+        t0 = clock()
+        d.estop("test")
+        run_threads(d, clock, 0.05)
+        assert d.estop_confirmed and d.status().counters["estop_confirmed"] == 1
+        confirmed_after = max(t for t, _ in sim.sent(ESTOP, t0))  # nothing re-sent once confirmed
+        assert confirmed_after == t0
+    finally:
+        d.close()
+
+
+def test_item4_activation_needs_every_axis_in_closed_loop(sim_odrive):
+    clock = SimClock()
+    sim = sim_odrive(clock, NODES)
+    sim.refuse_closed_loop = {1}
+    d = CanDrive(CanDriveConfig(profile="odrive"), bus_factory=sim.bus, threads=False, clock=clock)
+    d.configure()
+    try:
+        with pytest.raises(HardwareError, match=r"node 1 \(axis state 1, error 0x0\) did not reach closed loop"):
+            d.activate()
+        assert all(sim.axes[n].state == 1 for n in NODES)  # every axis disarmed again
+    finally:
+        d.close()
+
+
+def test_item4_an_axis_leaving_closed_loop_without_an_error_is_a_fault(sim_odrive):
+    clock, sim, d = make(sim_odrive)
+    try:
+        cycle(d, clock, BodyVelocity(0.3, 0, 0))
+        sim.set_state(2, 1)  # IDLE, no error
+        t = clock()
+        for _ in range(3):
+            cycle(d, clock, BodyVelocity(0.3, 0, 0))
+        assert d.health is Health.DEAD
+        assert "node 2 left closed loop without an error (axis state 1)" in d.status().errors
+        assert all(v == 0.0 for tt, _, v, _ in sim.velocities(t + 0.011))
+        assert all(sim.axes[n].state == 1 for n in NODES)  # disarmed
+    finally:
+        d.close()
+
+
+def test_item5_heartbeat_loss_stops_the_wheels_at_the_timeout_while_the_loop_is_stalled(sim_odrive):
+    """The control loop stalls (no read, no write); the supervisor stops the wheels at the
+    heartbeat timeout. Prints the stop time (the README's table)."""
+    clock, sim, d = make(sim_odrive)
+    try:
+        cycle(d, clock, BodyVelocity(0.5, 0, 0))
+        run_threads(d, clock, 0.05)  # the watchdog has stopped the wheels; now the heartbeats go
+        sim.silent = {1}
+        last_hb = max(t for t in _heartbeat_times(sim, 1))
+        silent_at = clock()
+        run_threads(d, clock, 0.7)
+        stops = [t for t, n in sim.sent(SET_STATE, silent_at)]
+        assert d.health is Health.DEAD and "lost heartbeat from node 1 (none for 0.5 s)" in d.status().errors
+        stop_s = stops[0] - last_hb
+        print(f"heartbeat loss: wheels stopped {stop_s * 1000:.1f} ms after the last heartbeat (timeout 500 ms)")
+        assert 0.5 < stop_s <= 0.5 + 0.0011
+    finally:
+        d.close()
+
+
+def _heartbeat_times(sim, node):
+    # the simulated axes send a heartbeat every heartbeat_s from their start
+    t, out = sim._next_hb - sim.heartbeat_s, []
+    while t > sim._next_hb - 100 * sim.heartbeat_s:
+        out.append(t)
+        t -= sim.heartbeat_s
+    return out
+
+
+def test_item5_the_watchdog_zeroes_at_its_timeout_whatever_the_loop_does(sim_odrive):
+    clock, sim, d = make(sim_odrive)
+    try:
+        for _ in range(20):
+            cycle(d, clock, BodyVelocity(0.5, 0, 0))
+        last_write = clock()
+        run_threads(d, clock, 0.3)
+        zero = [t for t, _, v, _ in sim.velocities(last_write + 1e-9) if v == 0.0]
+        stop_s = zero[0] - last_write
+        print(f"stalled loop: zero velocity {stop_s * 1000:.1f} ms after the last write (watchdog 100 ms)")
+        assert 0.1 < stop_s <= 0.1 + 0.0011
+        assert d.status().counters["watchdog_trips"] == 1
+    finally:
+        d.close()
