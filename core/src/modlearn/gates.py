@@ -19,6 +19,57 @@ from modlearn.hookspecs import hookimpl
 from modlearn.interfaces import ComponentConfig, Gate, GateDecision, GateInput
 
 
+
+# --- checkpoints: a gate's state_dict is checked field by field before anything is restored ------
+
+
+def _field(state: Any, key: str, where: str) -> Any:
+    if not isinstance(state, dict):
+        raise ValueError(f"{where.rstrip('.')}: expected a mapping, got {type(state).__name__}")
+    if key not in state:
+        raise ValueError(f"{where}{key}: missing")
+    return state[key]
+
+
+def _numbers(state: Any, key: str, where: str, shape: tuple[int, ...], kind: str = "float") -> np.ndarray:
+    """``state[key]`` as an array of ``shape`` of floats, non-negative ints or bools."""
+    value = _field(state, key, where)
+    ok = {"float": (int, float), "int": (int,), "bool": (bool,)}[kind]
+    try:
+        arr = np.array(value, dtype=object)
+        flat = arr.ravel().tolist() if arr.shape == shape or (isinstance(value, list) and not value and 0 in shape) else None
+    except (ValueError, TypeError):
+        flat = None
+    if flat is None or any(not isinstance(x, ok) or (kind != "bool" and isinstance(x, bool)) for x in flat):
+        raise ValueError(f"{where}{key}: expected {kind}s of shape {shape}, got {str(value)[:80]}")
+    if kind == "int" and any(x < 0 for x in flat):
+        raise ValueError(f"{where}{key}: a count is negative")
+    return np.array(flat, dtype={"float": float, "int": np.int64, "bool": bool}[kind]).reshape(shape)
+
+
+def _index(state: Any, key: str, where: str, n: int, *, none: bool = False) -> int | None:
+    value = _field(state, key, where)
+    if value is None and none:
+        return None
+    if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value < max(n, 1):
+        raise ValueError(f"{where}{key}: {value!r} is not a module index (the gate has {n} modules)")
+    return value
+
+
+def _n_modules(state: Any, where: str) -> int:
+    n = _field(state, "n_modules", where)
+    if not isinstance(n, int) or isinstance(n, bool) or n < 0:
+        raise ValueError(f"{where}n_modules: {n!r} is not a module count")
+    return n
+
+
+def _flag(state: Any, key: str, where: str) -> bool:
+    value = _field(state, key, where)
+    if not isinstance(value, bool):
+        raise ValueError(f"{where}{key}: {value!r} is not true or false")
+    return value
+
+
 class FitConfig(ComponentConfig):
     """How a module that is right for the current situation differs from one that is wrong."""
 
@@ -242,30 +293,47 @@ class TrialFit:
                 # the trial that ended last: it is closed (end_trial) when the next one begins
                 "open_trial": {"counts": self._counts.tolist(), "known_llr": self._known_llr.tolist(),
                                "total": self.total.tolist(), "steps_selected": self._steps_selected.tolist(),
-                               "final": self._final}}  # fmt: skip
+                               "final": self._final, "novel_seen": sorted(list(t) for t in self._novel_seen)}}  # fmt: skip
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        for key in ("coverage", "novelty", "n_learned", "trials_selected"):
-            setattr(self, key, list(state[key]))
-        self.outcome = list(state.get("outcome", [0.5] * len(self.coverage)))
-        self._counts = np.zeros((self.n_modules, 3))
-        self._known_llr = np.zeros(self.n_modules)
-        self.total = np.zeros(self.n_modules)
+    def load_state_dict(self, state: dict[str, Any], n_modules: int, where: str = "fit.") -> None:
+        """Restore :meth:`state_dict` for ``n_modules`` modules; a missing or ill-shaped field
+        raises ``ValueError`` naming it (``where`` + key), before anything is changed."""
+        n = n_modules
+        vecs = {k: _numbers(state, k, where, (n,)).tolist() for k in ("coverage", "novelty", "outcome")}
+        ints = {k: _numbers(state, k, where, (n,), "int").tolist() for k in ("n_learned", "trials_selected")}
+        prev = _numbers(state, "prev_leaned", where, (n,), "bool")
+        history = _field(state, "history", where)
+        if not isinstance(history, list) or len(history) > (self._history.maxlen or 0):
+            raise ValueError(f"{where}history: expected a list of at most {self._history.maxlen or 0} trials")
+        past = []
+        for j, h in enumerate(history):
+            if not isinstance(h, list) or len(h) != 4:
+                raise ValueError(f"{where}history.{j}: expected [LLR, known, known LLR, leaned]")
+            cols = {str(i): x for i, x in enumerate(h)}
+            past.append((*(_numbers(cols, str(i), f"{where}history.{j}.", (n,)) for i in range(3)),
+                         _numbers(cols, "3", f"{where}history.{j}.", (n,), "bool")))  # fmt: skip
+        o = _field(state, "open_trial", where)
+        ow = f"{where}open_trial."
+        counts = _numbers(o, "counts", ow, (n, 3))
+        known_llr, total, steps = (_numbers(o, k, ow, (n,)) for k in ("known_llr", "total", "steps_selected"))
+        final = _field(o, "final", ow)
+        if final is not None and (not isinstance(final, int | float) or isinstance(final, bool)):
+            raise ValueError(f"{ow}final: {final!r} is not a number")
+        seen = _field(o, "novel_seen", ow)
+        if not isinstance(seen, list) or any(
+            not isinstance(t, list) or len(t) != 3 or not all(isinstance(x, int) and not isinstance(x, bool) for x in t)
+            for t in seen
+        ):
+            raise ValueError(f"{ow}novel_seen: expected a list of [state, action, next state]")
+        for key, value in {**vecs, **ints}.items():
+            setattr(self, key, value)
+        self._prev_leaned = prev
         self._history.clear()
-        self._prev_leaned = np.array(state.get("prev_leaned", [False] * self.n_modules), dtype=bool)
-        for past in state.get("history", []):
-            self._history.append((*(np.array(x, dtype=float) for x in past[:3]), np.array(past[3], dtype=bool)))
+        self._history.extend(past)
         self._sum_trailing_run()
-        self._steps_selected = np.zeros(self.n_modules)
-        self._final = None
-        self._novel_seen.clear()
-        if "open_trial" in state:
-            o = state["open_trial"]
-            self._counts = np.array(o["counts"], dtype=float).reshape(self.n_modules, 3)
-            self._known_llr, self.total, self._steps_selected = (
-                np.array(o[k], dtype=float) for k in ("known_llr", "total", "steps_selected")
-            )
-            self._final = o["final"]
+        self._counts, self._known_llr, self.total, self._steps_selected = counts, known_llr, total, steps
+        self._final = None if final is None else float(final)
+        self._novel_seen = {(int(a), int(b), int(c)) for a, b, c in seen}
 
 
 class PaperGateConfig(FitConfig):
@@ -387,19 +455,28 @@ class PaperGate(Gate):
 
     def state_dict(self) -> dict[str, Any]:
         return {"selected": self._selected, "n_modules": self.n_modules, "fit": self._fit.state_dict(),
-                "alarmed": self._alarmed}  # fmt: skip
+                "alarmed": self._alarmed, "n_ev": self._n_ev.tolist(),
+                "window": [[p.tolist(), seen.tolist()] for p, seen in self._window]}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self._selected = int(state["selected"])
-        n = int(state.get("n_modules", self.n_modules))
-        self.n_modules = 0
-        self._fit = TrialFit(self.config)
-        self._n_ev = np.zeros(0)
+        n = _n_modules(state, "")
+        selected = _index(state, "selected", "", n)
+        alarmed = _flag(state, "alarmed", "")
+        n_ev = _numbers(state, "n_ev", "", (n,))
+        window = _field(state, "window", "")
+        if not isinstance(window, list) or len(window) > self.config.window:
+            raise ValueError(f"window: expected a list of at most {self.config.window} steps")
+        steps = []
+        for j, w in enumerate(window):
+            cols = {"p": w[0], "seen": w[1]} if isinstance(w, list) and len(w) == 2 else {}
+            steps.append((_numbers(cols, "p", f"window.{j}.", (n,)), _numbers(cols, "seen", f"window.{j}.", (n,), "bool")))
+        fit = TrialFit(self.config)
         for _ in range(n):
-            self.add_module()
-        if "fit" in state:
-            self._fit.load_state_dict(state["fit"])
-        self._alarmed = bool(state.get("alarmed", False))
+            fit.add_module()
+        fit.load_state_dict(_field(state, "fit", ""), n)
+        self.n_modules, self._selected, self._fit, self._alarmed, self._n_ev = n, selected, fit, alarmed, n_ev
+        self._window.clear()
+        self._window.extend(steps)
 
 
 def module_likelihood(
@@ -555,22 +632,25 @@ class BayesGate(Gate):
         return {"selected": self._selected, "n_modules": self.n_modules, "fit": self._fit.state_dict(),
                 "last_winner": self._last_winner, "persist": self._persist,
                 # the trial that ended last, closed when the next one begins
-                "stepped": self._stepped, "log_post": self._log_post.tolist(), "alarmed": self._alarmed}  # fmt: skip
+                "stepped": self._stepped, "log_post": self._log_post.tolist(), "log_prior": self._log_prior.tolist(),
+                "alarmed": self._alarmed}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        n = int(state["n_modules"])
-        self.n_modules = 0
-        self._fit = TrialFit(self.config)
+        n = _n_modules(state, "")
+        selected = _index(state, "selected", "", n)
+        last_winner = _index(state, "last_winner", "", n, none=True)
+        persist = _numbers(state, "persist", "", ())
+        if not 0 <= float(persist) <= 1:
+            raise ValueError(f"persist: {float(persist)} is not a probability")
+        log_post, log_prior = (_numbers(state, k, "", (n,)) for k in ("log_post", "log_prior"))
+        stepped, alarmed = _flag(state, "stepped", ""), _flag(state, "alarmed", "")
+        fit = TrialFit(self.config)
         for _ in range(n):
-            self.add_module()
-        self._fit.load_state_dict(state["fit"])
-        self._selected = int(state["selected"])
-        self._last_winner = state.get("last_winner")
-        self._persist = float(state.get("persist", 0.5))
-        self._log_prior = np.log(self._prior())
-        self._log_post = np.array(state["log_post"], dtype=float) if "log_post" in state else self._log_prior.copy()
-        self._stepped = bool(state.get("stepped", False))
-        self._alarmed = bool(state.get("alarmed", False))
+            fit.add_module()
+        fit.load_state_dict(_field(state, "fit", ""), n)
+        self.n_modules, self._fit, self._selected, self._last_winner = n, fit, selected, last_winner
+        self._persist, self._log_post, self._log_prior = float(persist), log_post, log_prior
+        self._stepped, self._alarmed = stepped, alarmed
 
 
 class RLCDGateConfig(ComponentConfig):
@@ -625,9 +705,10 @@ class RLCDGate(Gate):
         return {"selected": self._selected, "quality": self._quality.tolist(), "n_modules": self.n_modules}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self._selected = int(state["selected"])
-        self._quality = np.array(state["quality"], dtype=float)
-        self.n_modules = int(state["n_modules"])
+        n = _n_modules(state, "")
+        selected = _index(state, "selected", "", n)
+        self._quality = _numbers(state, "quality", "", (n,))
+        self.n_modules, self._selected = n, selected
 
 
 class OracleGateConfig(ComponentConfig):
@@ -690,9 +771,15 @@ class OracleGate(Gate):
         return {"selected": self._selected, "assigned": self._assigned, "n_modules": self.n_modules}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self._selected = int(state["selected"])
-        self._assigned = {str(k): int(v) for k, v in state.get("assigned", {}).items()}
-        self.n_modules = int(state.get("n_modules", self.n_modules))
+        n = _n_modules(state, "")
+        selected = _index(state, "selected", "", n)
+        assigned = _field(state, "assigned", "")
+        if not isinstance(assigned, dict) or any(
+            not isinstance(v, int) or isinstance(v, bool) or v < 0 for v in assigned.values()
+        ) or sorted(assigned.values()) != list(range(len(assigned))):  # fmt: skip
+            raise ValueError(f"assigned: {str(assigned)[:80]} does not number the policies seen 0, 1, ...")
+        self.n_modules, self._selected = n, selected
+        self._assigned = {str(k): int(v) for k, v in assigned.items()}
 
 
 @hookimpl

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
@@ -13,7 +14,7 @@ from typing import Any, BinaryIO, NamedTuple
 
 import numpy as np
 
-__all__ = ["ArrayFile", "FileFormatError", "atomic_write", "read_arrays", "write_arrays"]
+__all__ = ["ArrayFile", "FileFormatError", "atomic_write", "file_sha256", "read_arrays", "write_arrays"]
 
 
 @contextmanager
@@ -33,6 +34,15 @@ def atomic_write(path: str | Path) -> Iterator[BinaryIO]:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 of a file's bytes, in hex (what checkpoints record of each of their files)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 # --- the array container --------------------------------------------------------------------

@@ -25,9 +25,13 @@ from typing import Any
 import numpy as np
 
 from modlearn.interfaces import Gate, GateInput, Planner, Predictor
+from modlearn.io import atomic_write, file_sha256
 from modlearn.registry import Registry
 
-CHECKPOINT_VERSION = 1
+#: agent.json's format name and version (1: before the per-file digests and the array container).
+CHECKPOINT_FORMAT = "modlearn-agent"
+CHECKPOINT_VERSION = 2
+AGENT_FILE = "agent.json"
 
 
 @dataclass
@@ -251,55 +255,162 @@ class ModularAgent:
     # --- checkpoints -------------------------------------------------------------------------
 
     def save(self, folder: Path) -> None:
-        """Write the agent into ``folder`` (which must exist and be empty)."""
+        """Write the agent into ``folder`` (which must exist and be empty), between trials: each
+        module's predictor and planner file, then ``agent.json`` (written atomically) with the
+        counters, the gate's state and the SHA-256 of every module file, so that a file changed
+        or swapped between modules is found at :meth:`load`."""
+        folder = Path(folder)
+        files: dict[str, str] = {}
         for i, m in enumerate(self.modules):
             if m.pending:
                 raise RuntimeError("save() between trials only: module has pending transitions")
             m.predictor.save(folder / f"module{i}.predictor")
+            files[f"module{i}.predictor"] = file_sha256(folder / f"module{i}.predictor")
             try:  # the planner's values too, so that a loaded agent acts exactly as it did
                 m.planner.save(folder / f"module{i}.planner")
+                files[f"module{i}.planner"] = file_sha256(folder / f"module{i}.planner")
             except NotImplementedError:
                 pass
         state = {
+            "format": CHECKPOINT_FORMAT,
             "version": CHECKPOINT_VERSION,
+            "n_states": self.n_states,
+            "n_actions": self.n_actions,
+            "seed": self.seed,
             "n_modules": self.n_modules,
             "feed_left": self.feed_left,
             "feed_trials_left": self.feed_trials_left,
             "active": self.active,
             "steps_selected": [m.steps_selected for m in self.modules],
             "held": [[[list(t) for t in trial] for trial in m.held] for m in self.modules],
-            "gate": self.gate.state_dict(),
             "predictor_kind": self.cfg.predictor.kind,
+            "planner_kind": self.cfg.planner.kind,
+            "gate_kind": self.cfg.gate.kind,
+            "gate": self.gate.state_dict(),
+            "files": files,
         }
-        (folder / "agent.json").write_text(json.dumps(state, indent=1))
+        with atomic_write(folder / AGENT_FILE) as fh:
+            fh.write(json.dumps(state, indent=1).encode())
 
     def load(self, folder: Path) -> None:
-        """Restore what :meth:`save` wrote (the agent must be built from the same config)."""
-        path = folder / "agent.json"
+        """Restore what :meth:`save` wrote (the agent must be built from the same config).
+
+        Everything is read and checked first -- agent.json field by field and against the config,
+        each module file against its SHA-256 and its contents, the gate's state -- and only then
+        put in place: on any problem a ``ValueError`` names the file and the field, and the
+        agent is left as it was."""
+        folder = Path(folder)
+        path = folder / AGENT_FILE
         try:
-            state = json.loads(path.read_text())
-            version = state["version"]
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise ValueError(f"{path}: not a modlearn agent checkpoint ({exc})") from None
-        if version != CHECKPOINT_VERSION:
-            raise ValueError(f"{path}: checkpoint version {version}, this modlearn reads {CHECKPOINT_VERSION}")
-        if state.get("predictor_kind") != self.cfg.predictor.kind:
-            raise ValueError(f"{path}: checkpoint has predictor '{state.get('predictor_kind')}', config says "
-                             f"'{self.cfg.predictor.kind}'")  # fmt: skip
+            state = json.loads(path.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise ValueError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise ValueError(f"{path}: not a JSON file (truncated or damaged: {exc})") from None
+        if not isinstance(state, dict):
+            raise ValueError(f"{path}: not a modlearn agent checkpoint (not a mapping)")
+        if state.get("format") != CHECKPOINT_FORMAT or state.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"{path}: format {state.get('format')!r} version {state.get('version')!r}; this "
+                             f"modlearn reads {CHECKPOINT_FORMAT!r} version {CHECKPOINT_VERSION} only (a checkpoint "
+                             "of an older modlearn cannot be resumed)")  # fmt: skip
+
+        def bad(key: str, problem: str) -> ValueError:
+            return ValueError(f"{path}: {key}: {problem}")
+
+        def count(key: str, lo: int = 0, hi: int | None = None) -> int:
+            v = state.get(key)
+            if not isinstance(v, int) or isinstance(v, bool) or v < lo or (hi is not None and v > hi):
+                rng = f"an integer >= {lo}" if hi is None else f"an integer in {lo}..{hi}"
+                raise bad(key, f"{v!r} is not {rng}")
+            return v
+
+        for key, want in (("predictor_kind", self.cfg.predictor.kind), ("planner_kind", self.cfg.planner.kind),
+                          ("gate_kind", self.cfg.gate.kind), ("n_states", self.n_states),
+                          ("n_actions", self.n_actions), ("seed", self.seed)):  # fmt: skip
+            if state.get(key) != want:
+                raise bad(key, f"{state.get(key)!r}, but the run's config and environment give {want!r}")
+        n = count("n_modules", 1, self.cfg.max_modules)
+        active = count("active", 0, n - 1)
+        feed_left, feed_trials_left = count("feed_left"), count("feed_trials_left")
+        steps = state.get("steps_selected")
+        if not isinstance(steps, list) or len(steps) != n or any(
+            not isinstance(x, int) or isinstance(x, bool) or x < 0 for x in steps
+        ):  # fmt: skip
+            raise bad("steps_selected", f"expected {n} step counts, got {str(steps)[:80]}")
+        held = self._read_held(state.get("held"), n, bad)
+        gate_state = state.get("gate")
+        if not isinstance(gate_state, dict) or gate_state.get("n_modules", n) != n:
+            got = gate_state.get("n_modules") if isinstance(gate_state, dict) else gate_state
+            raise bad("gate.n_modules", f"{got!r} disagrees with n_modules {n}")
+        files = state.get("files")
+        if not isinstance(files, dict) or not all(isinstance(v, str) for v in files.values()):
+            raise bad("files", "expected a mapping of module file names to SHA-256 digests")
+        expected = {f"module{i}.predictor" for i in range(n)}
+        if not expected <= set(files) or set(files) - expected - {f"module{i}.planner" for i in range(n)}:
+            raise bad("files", f"names {sorted(files)}, not the files of {n} modules")
+        for name, digest in files.items():
+            if not (folder / name).is_file():
+                raise ValueError(f"{folder / name}: missing (agent.json lists it)")
+            if file_sha256(folder / name) != digest:
+                raise ValueError(f"{folder / name}: its SHA-256 is not agent.json's files.{name} (the file was "
+                                 "changed, damaged or swapped with another)")  # fmt: skip
+        # every file is what was written: now read them into new modules and a new gate
         pred_cls = type(self.modules[0].predictor)
-        while self.n_modules < state["n_modules"]:
-            self.add_module()
-        for i, m in enumerate(self.modules):
-            m.predictor = pred_cls.load(folder / f"module{i}.predictor")
-            m.steps_selected = int(state["steps_selected"][i])
-            held = state.get("held", [[]] * self.n_modules)[i]
-            m.held = [[(int(s), int(a), int(s2), float(r), bool(t)) for s, a, s2, r, t in trial] for trial in held]
-            saved = folder / f"module{i}.planner"
-            if saved.exists():
-                m.planner.load_state(saved)
+        modules = []
+        for i in range(n):
+            m = self._build_module(i)
+            ppath = folder / f"module{i}.predictor"
+            predictor = pred_cls.load(ppath)
+            for attr in ("n_states", "n_actions", "seed", "config"):
+                mine, theirs = getattr(m.predictor, attr, None), getattr(predictor, attr, None)
+                if attr == "config":
+                    mine, theirs = (c.model_dump(mode="json", exclude={"kind"}) for c in (mine, theirs))
+                if mine != theirs:
+                    raise ValueError(f"{ppath}: its {attr} is not module {i}'s of this run (a file of another "
+                                     "module or run)")  # fmt: skip
+            m.predictor = predictor
+            m.steps_selected, m.held = steps[i], held[i]
+            if f"module{i}.planner" in files:
+                m.planner.load_state(folder / f"module{i}.planner")
             elif m.predictor.n_transitions:
                 m.planner.plan(m.predictor.planning_model())
-        self.feed_left = int(state["feed_left"])
-        self.feed_trials_left = int(state.get("feed_trials_left", 0))
-        self.active = int(state["active"])
-        self.gate.load_state_dict(state["gate"])
+            modules.append(m)
+        gate: Gate = self.registry.build(self.cfg.gate, "gate", seed=self.seed)
+        for _ in range(n):
+            gate.add_module()
+        try:
+            gate.load_state_dict(gate_state)
+        except (ValueError, KeyError, TypeError, IndexError) as exc:
+            msg = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
+            raise bad(f"gate.{msg.split(':', 1)[0]}" if ":" in msg else "gate", msg.split(":", 1)[-1].strip()) from None
+        selected = gate.current()
+        if not 0 <= selected < n:
+            raise bad("gate.selected", f"{selected} is not a module index (n_modules {n})")
+        self.modules, self.gate, self.active = modules, gate, active
+        self.feed_left, self.feed_trials_left = feed_left, feed_trials_left
+
+    def _read_held(self, held: Any, n: int, bad: Any) -> list[list[list[tuple[int, int, int, float, bool]]]]:
+        """agent.json's held trials per module, checked: transitions of this environment."""
+        S, A = self.n_states, self.n_actions
+        if not isinstance(held, list) or len(held) != n:
+            raise bad("held", f"expected the held trials of {n} modules")
+        out = []
+        for i, trials in enumerate(held):
+            if not isinstance(trials, list):
+                raise bad(f"held.{i}", "expected a list of trials")
+            mod = []
+            for j, trial in enumerate(trials):
+                rows = []
+                for t in trial if isinstance(trial, list) else [None]:
+                    ok = isinstance(t, list) and len(t) == 5
+                    if ok:
+                        s, a, s2, r, term = t
+                        ok = (all(isinstance(x, int) and not isinstance(x, bool) for x in (s, a, s2))
+                              and 0 <= s < S and 0 <= a < A and 0 <= s2 < S and isinstance(term, bool)
+                              and isinstance(r, int | float) and not isinstance(r, bool))  # fmt: skip
+                    if not ok:
+                        raise bad(f"held.{i}.{j}", f"{str(t)[:60]} is not a transition (s, a, s', r, terminal)")
+                    rows.append((int(s), int(a), int(s2), float(r), bool(term)))
+                mod.append(rows)
+            out.append(mod)
+        return out

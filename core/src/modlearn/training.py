@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+import hashlib
 import json
 import os
 import shutil
@@ -13,15 +15,15 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO, NamedTuple
 
 import numpy as np
 import yaml
 
 from modlearn.config import RANDOM, ConfigError, validate_config
 from modlearn.interfaces import Environment, Outcome
-from modlearn.io import atomic_write
-from modlearn.learner import ModularAgent, derive_seed
+from modlearn.io import atomic_write, file_sha256
+from modlearn.learner import AGENT_FILE, CHECKPOINT_VERSION, ModularAgent, derive_seed
 from modlearn.plugins import Plugins, get_plugins
 
 METRICS = "metrics.jsonl"
@@ -200,14 +202,65 @@ def build(cfg: Any, plugins: Plugins) -> tuple[Environment, ModularAgent, Schedu
     return env, agent, schedule
 
 
-def write_checkpoint(run_dir: Path, agent: ModularAgent, trials_done: int) -> None:
-    """Write the agent and the trial count atomically: a new folder, then a rename."""
+class CheckpointError(ConfigError):
+    """A run's checkpoint or metrics cannot be resumed from; ``str()`` names the file and the field.
+    Nothing on disk was changed."""
+
+
+class TrainingInterrupted(Exception):  # noqa: N818 -- what happened, not an error
+    """Training stopped at a trial boundary on SIGINT or SIGTERM, after writing a checkpoint."""
+
+    def __init__(self, signum: int, trials_done: int, run_dir: Path, *, at_once: bool = False) -> None:
+        self.signum, self.trials_done, self.run_dir = int(signum), int(trials_done), Path(run_dir)
+        self.at_once = at_once  # a second signal: the trial in progress was dropped, no new checkpoint
+        super().__init__(self.message)
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum  # 130 for SIGINT, 143 for SIGTERM (the shell's convention)
+
+    @property
+    def message(self) -> str:
+        try:
+            name = signal.Signals(self.signum).name
+        except ValueError:
+            name = f"signal {self.signum}"
+        resume = f"continue with: modlearn train --resume {self.run_dir}"
+        if self.at_once:
+            return (f"interrupted by a second {name}: the trial in progress is dropped, the checkpoint after trial "
+                    f"{self.trials_done} stands; {resume}")  # fmt: skip
+        return (f"interrupted by {name} after trial {self.trials_done}: checkpoint written to "
+                f"{self.run_dir / CHECKPOINT}; {resume}")  # fmt: skip
+
+
+PROGRESS = "progress.json"
+
+
+def _metrics_digest(lines: list[bytes]) -> str:
+    h = hashlib.sha256()
+    for line in lines:
+        h.update(line)
+    return h.hexdigest()
+
+
+def write_checkpoint(run_dir: Path, agent: ModularAgent, trials_done: int, metrics_sha256: str) -> None:
+    """Write the agent and the trial count atomically: a new folder, then a rename. progress.json
+    binds them to the run: the SHA-256 of agent.json and of the first ``trials_done`` lines of
+    metrics.jsonl (``metrics_sha256``)."""
     tmp = run_dir / (CHECKPOINT + ".tmp")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    agent.save(tmp)
-    _atomic_write_text(tmp / "progress.json", json.dumps({"trials_done": trials_done}))
+    try:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir()
+        agent.save(tmp)
+        progress = {"format": "modlearn-progress", "version": CHECKPOINT_VERSION, "trials_done": trials_done,
+                    "agent_sha256": file_sha256(tmp / AGENT_FILE), "metrics_sha256": metrics_sha256}  # fmt: skip
+        _atomic_write_text(tmp / PROGRESS, json.dumps(progress))
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if exc.filename is None:  # a write that failed (a full disk) names no file: name the folder
+            raise OSError(exc.errno, exc.strerror or str(exc), str(tmp)) from exc
+        raise
     final = run_dir / CHECKPOINT
     old = run_dir / (CHECKPOINT + ".old")
     if final.exists():
@@ -219,42 +272,167 @@ def write_checkpoint(run_dir: Path, agent: ModularAgent, trials_done: int) -> No
         shutil.rmtree(old)
 
 
-def read_checkpoint(run_dir: Path, agent: ModularAgent) -> int:
-    """Load the checkpoint into ``agent``; return how many trials it covers."""
-    folder = run_dir / CHECKPOINT
-    if not folder.exists() and (run_dir / (CHECKPOINT + ".old")).exists():
-        folder = run_dir / (CHECKPOINT + ".old")  # interrupted between the two renames
-    if not folder.exists():
-        return 0
+def checkpoint_folder(run_dir: Path) -> Path | None:
+    """The run's checkpoint folder (the previous one if a write was interrupted between its two
+    renames), or None."""
+    for name in (CHECKPOINT, CHECKPOINT + ".old"):
+        if (run_dir / name).is_dir():
+            return run_dir / name
+    return None
+
+
+def _read_progress(folder: Path, n_trials: int | None) -> dict[str, Any]:
+    path = folder / PROGRESS
     try:
-        done = int(json.loads((folder / "progress.json").read_text())["trials_done"])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ValueError(f"{folder / 'progress.json'}: damaged checkpoint ({exc})") from None
-    agent.load(folder)
-    return done
+        progress = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: missing (the checkpoint is incomplete)") from None
+    except OSError as exc:
+        raise CheckpointError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"{path}: not a JSON file (truncated or damaged: {exc})") from None
+    if not isinstance(progress, dict):
+        raise CheckpointError(f"{path}: not a mapping")
+    if progress.get("format") != "modlearn-progress" or progress.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{path}: format {progress.get('format')!r} version {progress.get('version')!r}; this "
+                              f"modlearn reads 'modlearn-progress' version {CHECKPOINT_VERSION} only (a checkpoint "
+                              "of an older modlearn cannot be resumed)")  # fmt: skip
+    done = progress.get("trials_done")
+    if not isinstance(done, int) or isinstance(done, bool) or done < 0:
+        raise CheckpointError(f"{path}: trials_done: {done!r} is not a trial count")
+    if n_trials is not None and done > n_trials:
+        raise CheckpointError(f"{path}: trials_done: {done} is beyond the schedule's {n_trials} trials")
+    for key in ("agent_sha256", "metrics_sha256"):
+        if not isinstance(progress.get(key), str):
+            raise CheckpointError(f"{path}: {key}: missing")
+    return progress
+
+
+def read_checkpoint(run_dir: Path, agent: ModularAgent, *, n_trials: int | None = None) -> int:
+    """Load the checkpoint into ``agent`` (checked whole: see :meth:`ModularAgent.load`); return how
+    many trials it covers, 0 if the run has none. A damaged or inconsistent checkpoint raises
+    :class:`CheckpointError` naming the file and the field. Reads only."""
+    folder = checkpoint_folder(Path(run_dir))
+    if folder is None:
+        return 0
+    progress = _read_progress(folder, n_trials)
+    try:
+        agent.load(folder)
+    except ValueError as exc:  # the file and the field (a module file's: FileFormatError)
+        raise CheckpointError(str(exc)) from None
+    if file_sha256(folder / AGENT_FILE) != progress["agent_sha256"]:
+        raise CheckpointError(f"{folder / AGENT_FILE}: its SHA-256 is not {PROGRESS}'s agent_sha256 (the file was "
+                              "changed or damaged after the checkpoint was written)")  # fmt: skip
+    return int(progress["trials_done"])
+
+
+class ResumePoint(NamedTuple):
+    """What a checked resume starts from (nothing on disk is changed until it is taken)."""
+
+    trials_done: int
+    lines: list[bytes]  #: metrics.jsonl's first trials_done lines, byte for byte
+    records: list[dict[str, Any]]  #: the same, parsed
+    notes: list[str]  #: what taking it repairs or drops, for the user
+
+
+def check_resume(run_dir: Path, agent: ModularAgent, n_trials: int) -> ResumePoint:
+    """Read the checkpoint into ``agent`` and check it against metrics.jsonl, touching no file:
+    the checkpoint's own consistency (:func:`read_checkpoint`), then that metrics.jsonl holds
+    trials 0 .. trials_done - 1 exactly as checkpointed (progress.json's metrics_sha256) and that
+    the last of them saw the checkpoint's number of modules. Lines after the checkpoint are to be
+    dropped (the trials run again); a torn last line (a full disk, a crash mid-write) is to be
+    repaired; both with a note."""
+    run_dir = Path(run_dir)
+    mpath = run_dir / METRICS
+    try:
+        data = mpath.read_bytes() if mpath.exists() else b""
+    except OSError as exc:
+        raise CheckpointError(f"{mpath}: cannot read ({exc.strerror or exc})") from None
+    lines = data.splitlines(keepends=True)
+    torn = bool(lines) and not lines[-1].endswith(b"\n")
+    folder = checkpoint_folder(run_dir)
+    if folder is None:
+        if lines:
+            raise CheckpointError(f"{run_dir / CHECKPOINT}: missing, but {mpath} holds {len(lines)} lines (every "
+                                  "run writes a checkpoint at its start: the folder was deleted)")  # fmt: skip
+        return ResumePoint(0, [], [], [])
+    done = read_checkpoint(run_dir, agent, n_trials=n_trials)
+    progress = json.loads((folder / PROGRESS).read_text(encoding="utf-8"))
+    complete = len(lines) - torn
+    where = f"{folder / PROGRESS}: trials_done {done}"
+    if complete < done:
+        raise CheckpointError(f"{where}, but {mpath} holds {complete} complete lines"
+                              + (" and a torn last line" if torn else ""))  # fmt: skip
+    kept = lines[:done]
+    if _metrics_digest(kept) != progress["metrics_sha256"]:
+        raise CheckpointError(f"{where}: {mpath}'s first {done} lines are not those the checkpoint was written "
+                              "after (trials_done or the metrics were changed)")  # fmt: skip
+    records = []
+    for n, line in enumerate(kept):
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            raise CheckpointError(f"{mpath}:{n + 1}: not a JSON line (the file is damaged)") from None
+        if not isinstance(rec, dict) or rec.get("trial") != n:
+            raise CheckpointError(f"{mpath}:{n + 1}: trial: {rec.get('trial') if isinstance(rec, dict) else rec!r}, "
+                                  f"expected {n}")  # fmt: skip
+        records.append(rec)
+    if records and records[-1].get("modules") != agent.n_modules:
+        raise CheckpointError(f"{folder / AGENT_FILE}: n_modules: {agent.n_modules}, but trial {done - 1} in "
+                              f"{mpath} ended with {records[-1].get('modules')} modules")  # fmt: skip
+    notes = []
+    if torn:
+        notes.append(f"{mpath}: its last line is torn (a full disk or a crash while writing): removed")
+    if complete > done:
+        notes.append(f"{mpath}: dropping {complete - done} trial(s) written after the checkpoint at trial {done}; "
+                     "they run again")  # fmt: skip
+    return ResumePoint(done, kept, records, notes)
 
 
 class _GracefulInterrupt:
-    """The first Ctrl-C asks the loop to stop after the current trial (and write a checkpoint);
-    a second one interrupts at once."""
+    """The first SIGINT (Ctrl-C) or SIGTERM asks the loop to stop after the current trial (and
+    write a checkpoint); a second one interrupts at once."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
-        self.requested = False
-        self._old: Any = None
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
 
     def _handle(self, signum: int, frame: Any) -> None:
         if self.requested:
             raise KeyboardInterrupt
-        self.requested = True
+        self.signum = signum
 
     def __enter__(self) -> _GracefulInterrupt:
         if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGINT, self._handle)
+            for sig in self.SIGNALS:
+                self._old[sig] = signal.signal(sig, self._handle)
         return self
 
     def __exit__(self, *exc: Any) -> None:
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
+
+
+def _write_line(fh: BinaryIO, line: bytes, path: Path) -> None:
+    """Append one metrics line and flush it (readers of a running run see whole trials)."""
+    fh.write(line)
+    fh.flush()
+
+
+def _named(exc: OSError, path: Path) -> OSError:
+    """``exc`` naming ``path`` if it names no file (a write that fails on a full disk does not)."""
+    if exc.filename is not None:
+        return exc
+    named = OSError(exc.errno, exc.strerror or str(exc), str(path))
+    named.__cause__ = exc
+    return named
 
 
 def train(
@@ -265,28 +443,52 @@ def train(
     plugins: Plugins | None = None,
     on_trial: Callable[[dict[str, Any], deque], None] | None = None,
     stop_after: int | None = None,
+    notify: Callable[[str], None] | None = None,
 ) -> Run:
     """Train per ``cfg`` into ``run_dir`` (a new one unless given). With ``resume``, continue the
-    run in ``run_dir`` from its checkpoint: metrics after the checkpoint are dropped and those
-    trials run again, so nothing is lost or counted twice. ``stop_after`` ends after that many
-    trials of this call (for tests of interruption)."""
+    run in ``run_dir`` from its checkpoint: the checkpoint and the metrics are checked as a whole
+    first (:func:`check_resume`; a refusal raises :class:`CheckpointError` and changes no file),
+    then metrics after the checkpoint are dropped and those trials run again, so nothing is lost
+    or counted twice. ``stop_after`` ends after that many trials of this call (for tests of
+    interruption). SIGINT and SIGTERM end the run at the trial boundary with a checkpoint and
+    raise :class:`TrainingInterrupted`. ``notify`` receives the notes of a resume (stderr by
+    default). OS errors (a full disk, a read-only folder) propagate as ``OSError`` naming the
+    path; the last checkpoint stands."""
     plugins = plugins or get_plugins()
+    say = notify or (lambda msg: print(f"modlearn: {msg}", file=sys.stderr))
     if resume:
         if run_dir is None:
             raise ValueError("resume needs run_dir")
-        cfg = load_run_config(run_dir, plugins)
+        if not (Path(run_dir) / CONFIG).is_file():
+            raise CheckpointError(f"{run_dir}: not a run directory (no {CONFIG})")
+        cfg = load_run_config(Path(run_dir), plugins)
     run_dir = Path(run_dir) if run_dir is not None else new_run_dir(cfg)
-    run_dir.mkdir(parents=True, exist_ok=True)
     env, agent, schedule = build(cfg, plugins)
-    start = 0
-    if resume:
-        start = read_checkpoint(run_dir, agent)
-        kept = [r for r in read_metrics(run_dir) if r["trial"] < start]
-        _atomic_write_text(run_dir / METRICS, "".join(json.dumps(r) + "\n" for r in kept))
-    else:
-        if (run_dir / METRICS).exists() and (run_dir / METRICS).stat().st_size:
-            raise ValueError(f"{run_dir} already holds a run; use --resume to continue it")
-        _atomic_write_text(run_dir / CONFIG, yaml.safe_dump(config_to_data(cfg), sort_keys=False))
+    try:
+        if resume:
+            point = check_resume(run_dir, agent, schedule.n_trials)
+            for note in point.notes:
+                say(note)
+            if point.notes:
+                with atomic_write(run_dir / METRICS) as fh:
+                    fh.write(b"".join(point.lines))
+            start, kept = point.trials_done, point.lines
+            recent_records = point.records[-50:]
+        else:
+            if run_dir.exists() and not run_dir.is_dir():
+                raise FileExistsError(errno.EEXIST, "exists and is not a folder", str(run_dir))
+            if (run_dir / METRICS).exists() and (run_dir / METRICS).stat().st_size or checkpoint_folder(run_dir):
+                raise ConfigError(f"{run_dir} already holds a run; use --resume to continue it")
+            run_dir.mkdir(parents=True, exist_ok=True)
+            _atomic_write_text(run_dir / CONFIG, yaml.safe_dump(config_to_data(cfg), sort_keys=False))
+            start, kept, recent_records = 0, [], []
+            write_checkpoint(run_dir, agent, 0, _metrics_digest([]))  # a run always has a checkpoint
+    except BaseException:
+        env.close()
+        raise
+    digest = hashlib.sha256()
+    for line in kept:
+        digest.update(line)
     run = Run(run_dir, cfg, plugins)
     hook_failed: set[str] = set()
 
@@ -299,13 +501,14 @@ def train(
 
     run_hook("modlearn_run_started", run_dir=str(run_dir), config=config_to_data(cfg))
     recent: deque = deque(maxlen=50)
-    for r in read_metrics(run_dir)[-50:]:
+    for r in recent_records:
         recent.append(r["success"])
     status, done, saved = "completed", start, start
     every = cfg.run.checkpoint_every
     interrupt = _GracefulInterrupt()
+    mpath = run_dir / METRICS
     try:
-        with interrupt, open(run_dir / METRICS, "a", encoding="utf-8") as metrics:
+        with interrupt, open(mpath, "ab") as metrics:
             for trial in range(start, schedule.n_trials):
                 if stop_after is not None and trial - start >= stop_after:
                     status = "stopped"
@@ -313,32 +516,47 @@ def train(
                 rec = run_trial(env, agent, trial, schedule.opponent(trial), cfg.seed,
                                 max_steps=cfg.run.max_steps_per_trial)  # fmt: skip
                 rec["stage"] = schedule.stage_of(trial)
-                metrics.write(json.dumps(rec) + "\n")
-                metrics.flush()
+                line = (json.dumps(rec) + "\n").encode()
+                try:
+                    _write_line(metrics, line, mpath)
+                except OSError as exc:
+                    raise _named(exc, mpath) from exc
+                digest.update(line)
                 done = trial + 1
                 recent.append(rec["success"])
                 run_hook("modlearn_trial_finished", run_dir=str(run_dir), record=rec)
                 if on_trial is not None:
                     on_trial(rec, recent)
                 if done % every == 0 or interrupt.requested:
-                    os.fsync(metrics.fileno())
-                    write_checkpoint(run_dir, agent, done)
+                    try:
+                        os.fsync(metrics.fileno())
+                    except OSError as exc:
+                        raise _named(exc, mpath) from exc
+                    write_checkpoint(run_dir, agent, done, digest.hexdigest())
                     saved = done
                 if interrupt.requested:
                     status = "interrupted"
                     break
-            if saved != done or not (run_dir / CHECKPOINT).exists():
-                os.fsync(metrics.fileno())
-                write_checkpoint(run_dir, agent, done)
+            if saved != done:
+                try:
+                    os.fsync(metrics.fileno())
+                except OSError as exc:
+                    raise _named(exc, mpath) from exc
+                write_checkpoint(run_dir, agent, done, digest.hexdigest())
+                saved = done
     except KeyboardInterrupt:
-        # a second Ctrl-C: the trial in progress is dropped; the last checkpoint stands and
-        # --resume truncates the metrics to it
+        # a second signal: the trial in progress is dropped; the last checkpoint stands and
+        # --resume drops the metrics after it
         status = "killed"
+        if interrupt.signum is not None:
+            raise TrainingInterrupted(interrupt.signum, saved, run_dir, at_once=True) from None
         raise
     finally:
         env.close()
         summary = {"status": status, "trials_done": done, "modules": agent.n_modules}
         run_hook("modlearn_run_finished", run_dir=str(run_dir), summary=summary)
+    if status == "interrupted":
+        raise TrainingInterrupted(interrupt.signum or signal.SIGINT, done, run_dir)
     return run
 
 
