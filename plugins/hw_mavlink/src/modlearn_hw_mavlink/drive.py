@@ -404,12 +404,24 @@ class MavlinkDrive(SafeDrive):
 
     # --- the I/O thread ----------------------------------------------------------------------
 
+    def io_wait_s(self, now: float) -> float:
+        """How long the I/O thread may wait for input before its next :meth:`poll`: until the
+        next deadline of :meth:`next_deadline`, at most ``min(10 ms, watchdog_s / 4)``."""
+        period = min(0.01, self.config.watchdog_s / 4)
+        return min(max(self.next_deadline(now) - now, 0.0002), period)
+
+    def next_deadline(self, now: float) -> float:
+        t = super().next_deadline(now)
+        if self._supervise and not self._dead and self._hb_last is not None:
+            t = min(t, self._hb_last + self.config.heartbeat_timeout_s)
+        return t
+
     def _io_loop(self) -> None:
         period = min(0.01, self.config.watchdog_s / 4)
         fd = self.conn.fd
         while not self._io_stop.is_set():
             try:
-                select.select([fd], [], [], period)
+                select.select([fd], [], [], self.io_wait_s(self.clock()))
             except (OSError, ValueError):
                 if self._io_stop.is_set():
                     break

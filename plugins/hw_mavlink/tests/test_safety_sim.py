@@ -1,0 +1,248 @@
+"""The MAVLink drive's safety on simulated time (SimClock), against an ArduPilot Rover written
+from its documented behaviour (conftest.SimRover) over an in-memory link: the whole command
+path and the feedback path as property tests, and the fault tests of the found items."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from modlearn.hardware import BodyVelocity, HardwareError, Health, SimClock, within_limits
+from modlearn_hw_mavlink import protocol as p
+from modlearn_hw_mavlink.config import MavlinkDriveConfig
+from modlearn_hw_mavlink.drive import MavlinkDrive
+
+any_float = st.one_of(st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True),
+                      st.sampled_from([math.inf, -math.inf, math.nan, 1e308, -1e308, 1.7e308, 5e-324]))  # fmt: skip
+f32 = st.one_of(st.floats(width=32, allow_nan=True, allow_infinity=True),
+                st.sampled_from([math.inf, -math.inf, math.nan, 3.4e38]))  # fmt: skip
+SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+SIM = dict(heartbeat_timeout_s=0.5, telemetry_rate_hz=0.0)
+
+
+def make(sim_rover, activate: bool = True, **cfg):
+    clock = SimClock(5.0)
+    rover = sim_rover(clock)
+    d = MavlinkDrive(MavlinkDriveConfig(**{**SIM, **cfg}), connection_factory=rover.factory, threads=False, clock=clock)
+    d.configure()
+    if activate:
+        d.activate()
+    return clock, rover, d
+
+
+def cycle(d: MavlinkDrive, clock: SimClock, v: BodyVelocity = BodyVelocity(), dt: float = 0.02) -> None:
+    clock.advance(dt)
+    d.read()
+    d.command(v)
+    d.write()
+
+
+def run_io(d: MavlinkDrive, rover, clock: SimClock, seconds: float) -> None:
+    """The I/O thread on simulated time, with the control loop stalled: it polls when its wait
+    ends (``io_wait_s``) or input arrives (the rover's next heartbeat)."""
+    end = clock() + seconds
+    while clock() < end:
+        d.poll(clock())
+        clock.advance(max(min(d.io_wait_s(clock()), rover._next_hb - clock()), 1e-6))
+
+
+def channels(m) -> list[int]:
+    return [getattr(m, f"chan{i}_raw") for i in range(1, 19)]
+
+
+# --- the whole command path ------------------------------------------------------------------------
+
+
+@settings(max_examples=50, **SETTINGS)
+@given(cmds=st.lists(st.tuples(any_float, any_float, any_float, st.floats(0, 0.3)), min_size=1, max_size=20),
+       motion=st.sampled_from(["rc_override", "guided_velocity"]))  # fmt: skip
+def test_command_path_sends_only_finite_in_limit_setpoints(sim_rover, cmds, motion):
+    """command -> limits -> encoder -> MAVLink bytes, parsed back by the rover."""
+    clock, rover, d = make(sim_rover, motion=motion)
+    try:
+        since = clock()
+        for vx, vy, w, dt in cmds:
+            clock.advance(dt)
+            d.read()
+            v = BodyVelocity(vx, vy, w)
+            if v.is_finite():
+                d.command(v)
+            d.write()
+            assert within_limits(d._vel, d.config.limits)
+        lim, rc = d.config.limits, d.config.rc
+        if motion == "rc_override":
+            sent = rover.messages("RC_CHANNELS_OVERRIDE", since)
+            assert len(sent) >= len(cmds)
+            ours = {rc.throttle_channel, rc.lateral_channel, rc.steering_channel}
+            for _, m in sent:
+                for c, v in enumerate(channels(m), 1):
+                    if c in ours:
+                        assert rc.pwm_min <= v <= rc.pwm_max
+                    else:
+                        assert p.rc_meaning(c, v) == "ignore"
+        else:
+            sent = rover.messages("SET_POSITION_TARGET_LOCAL_NED", since)
+            assert len(sent) >= len(cmds)
+            for _, m in sent:
+                assert all(math.isfinite(x) for x in (m.vx, m.vy, m.yaw_rate))
+                assert math.hypot(m.vx, m.vy) <= lim.max_speed * (1 + 1e-6) and abs(m.yaw_rate) <= lim.max_omega * (1 + 1e-6)
+    finally:
+        d.close()
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_encoders_refuse_non_finite_values(bad):
+    rc, mc = MavlinkDriveConfig().rc, MavlinkDriveConfig(firmware="px4", motion="manual_control").manual_control
+    for encode in (lambda: p.rc_override_channels(bad, 0, 0, rc), lambda: p.manual_control_axes(0, bad, 0, mc),
+                   lambda: p.position_target_fields(0, 0, bad)):  # fmt: skip
+        with pytest.raises(ValueError, match="non-finite"):
+            encode()
+
+
+def test_item1_a_huge_command_gives_no_strafe_and_zero_commands_bring_the_sticks_back(sim_rover):
+    """Found: BodyVelocity(1.7e308, 0, 0) gave RC (1900, 1900, 1500), still sent after 0.5 s of zeros."""
+    clock, rover, d = make(sim_rover)
+    try:
+        since = clock()
+        cycle(d, clock, BodyVelocity(1.7e308, 0, 0))
+        (_, m), = rover.messages("RC_CHANNELS_OVERRIDE", since + 1e-9)[-1:]
+        ch = channels(m)
+        assert ch[2] > 1500 and ch[3] == 1500 and ch[0] == 1500  # throttle only: no strafe, no turn
+        t = clock()
+        for _ in range(30):
+            cycle(d, clock, BodyVelocity())
+        ch = channels(rover.messages("RC_CHANNELS_OVERRIDE", t + 0.5)[-1][1])
+        assert (ch[0], ch[2], ch[3]) == (1500, 1500, 1500)
+    finally:
+        d.close()
+
+
+# --- the feedback path ---------------------------------------------------------------------------
+
+
+@settings(max_examples=60, **SETTINGS)
+@given(chunks=st.lists(st.one_of(
+    st.binary(max_size=80),
+    st.tuples(*[f32] * 6).map(lambda t: ("ATTITUDE", t)),
+    st.tuples(*[f32] * 6).map(lambda t: ("LOCAL_POSITION_NED", t)),
+), min_size=1, max_size=20))  # fmt: skip
+def test_any_bytes_or_telemetry_values_never_raise_and_bad_values_degrade(sim_rover, chunks):
+    clock, rover, d = make(sim_rover)
+    try:
+        bad = 0
+        for c in chunks:
+            if isinstance(c, bytes):
+                rover.link.inbox.append(c)
+            else:
+                kind, vals = c
+                if kind == "ATTITUDE":
+                    rover.send(rover.mav.attitude_encode(0, *vals))
+                    ok = all(math.isfinite(v) for v in vals) and max(map(abs, vals[:3])) <= 4 * math.pi \
+                        and max(map(abs, vals[3:])) <= 100
+                else:
+                    rover.send(rover.mav.local_position_ned_encode(0, *vals))
+                    ok = all(math.isfinite(v) for v in vals) and max(map(abs, vals[:3])) <= 1e6 \
+                        and max(map(abs, vals[3:])) <= 100
+                bad += not ok
+            cycle(d, clock, BodyVelocity(0.1, 0, 0))  # read() must not raise
+            st_ = d.status()
+            assert all(math.isfinite(v) for v in (st_.odometry.x, st_.odometry.y, st_.odometry.theta,
+                                                  *st_.odometry.velocity.as_tuple()))  # fmt: skip
+        assert d.status().counters.get("ignored_bad_value", 0) == bad
+        if bad:
+            assert d.health in (Health.DEGRADED, Health.DEAD)
+    finally:
+        d.close()
+
+
+# --- found item 6: release values, the vehicle left as found ----------------------------------------
+
+
+@pytest.mark.parametrize("lateral", [4, 10])
+def test_item6_deactivate_releases_each_channel_with_its_release_value(sim_rover, lateral):
+    clock, rover, d = make(sim_rover, rc={"lateral_channel": lateral})
+    try:
+        cycle(d, clock, BodyVelocity(0.2, 0.2, 0))
+        t = clock()
+        d.deactivate()
+        ch = channels(rover.messages("RC_CHANNELS_OVERRIDE", t)[-1][1])
+        assert ch[lateral - 1] == (0 if lateral <= 8 else 65534)  # MAVLink: chan9..18 release is UINT16_MAX-1
+        assert ch[0] == ch[2] == 0
+        assert all(p.rc_meaning(c, v) == "ignore" for c, v in enumerate(ch, 1) if c not in (1, 3, lateral))
+        assert all(p.rc_meaning(c, ch[c - 1]) == "release" for c in (1, 3, lateral))
+    finally:
+        d.close()
+
+
+def test_item6_an_arm_denial_leaves_the_vehicle_in_the_mode_it_was_found_in(sim_rover):
+    clock, rover, d = make(sim_rover, activate=False)
+    rover.mode = 5  # LOITER, as the drive found it
+    rover.deny_arm = True
+    try:
+        with pytest.raises(HardwareError, match="arm rejected by the vehicle: MAV_RESULT_FAILED"):
+            d.activate()
+        assert rover.mode == 5 and not rover.armed
+        modes = [int(m.param2) for _, m in rover.messages("COMMAND_LONG") if m.command == p.CMD_DO_SET_MODE]
+        assert modes == [0, 5]  # MANUAL for arming, then back
+    finally:
+        d.close()
+
+
+# --- heartbeat loss, watchdog and e-stop on simulated time -----------------------------------------
+
+
+def test_heartbeat_loss_stops_at_the_timeout_while_the_loop_is_stalled(sim_rover):
+    clock, rover, d = make(sim_rover)
+    try:
+        cycle(d, clock, BodyVelocity(0.5, 0, 0))
+        rover.silent = True
+        last_hb = d._hb_last  # when the last heartbeat came in
+        run_io(d, rover, clock, 1.0)
+        assert d.health is Health.DEAD and any("lost the vehicle's heartbeat" in e for e in d.status().errors)
+        cmds = [t for t, m in rover.messages("COMMAND_LONG", last_hb) if m.command == p.CMD_DO_SET_MODE]
+        stop_s = cmds[0] - last_hb
+        print(f"vehicle heartbeat loss: HOLD requested {stop_s * 1000:.1f} ms after the last heartbeat (timeout 500 ms)")
+        assert 0.5 < stop_s <= 0.5 + 0.0011
+        zero = [t for t, m in rover.messages("RC_CHANNELS_OVERRIDE", last_hb + 0.5)]
+        assert zero and zero[0] <= cmds[0]
+    finally:
+        d.close()
+
+
+def test_the_watchdog_zeroes_at_its_timeout_whatever_the_loop_does(sim_rover):
+    clock, rover, d = make(sim_rover)
+    try:
+        for _ in range(10):
+            cycle(d, clock, BodyVelocity(0.5, 0, 0))
+        last_write = clock()
+        run_io(d, rover, clock, 0.5)
+        zeros = [t for t, m in rover.messages("RC_CHANNELS_OVERRIDE", last_write + 1e-9) if channels(m)[2] == 1500]
+        stop_s = zeros[0] - last_write
+        print(f"stalled loop: zero setpoint {stop_s * 1000:.1f} ms after the last write (watchdog 200 ms)")
+        assert 0.2 < stop_s <= 0.2 + 0.0011 and d.status().counters["watchdog_trips"] == 1
+    finally:
+        d.close()
+
+
+def test_estop_is_confirmed_by_the_disarm_and_resent_until_then_dead(sim_rover):
+    clock, rover, d = make(sim_rover, estop_repeats=1, estop_timeout_s=1.0)
+    try:
+        cycle(d, clock, BodyVelocity(0.5, 0, 0))
+        rover.ignore_disarm = True
+        t0 = clock()
+        d.estop("button")
+        run_io(d, rover, clock, 0.5)
+        forced = [t for t, m in rover.messages("COMMAND_LONG", t0)
+                  if m.command == p.CMD_COMPONENT_ARM_DISARM and m.param2 == p.FORCE_ARM_DISARM]  # fmt: skip
+        assert forced[0] == t0 and len(forced) >= 3 and not d.estop_confirmed
+        assert all(b - a == pytest.approx(0.2, abs=1e-3) for a, b in zip(forced, forced[1:], strict=False))
+        assert d.health is not Health.DEAD
+        run_io(d, rover, clock, 0.6)
+        assert d.health is Health.DEAD and any("e-stop not confirmed by 1" in e for e in d.status().errors)
+        rover.ignore_disarm = False
+        run_io(d, rover, clock, 0.5)
+        assert d.estop_confirmed and not rover.armed
+    finally:
+        d.close()
