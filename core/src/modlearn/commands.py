@@ -23,48 +23,76 @@ def train_command(
     run_dir: Annotated[Path | None, typer.Option("--run-dir", help="write the run here instead of a new folder")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="no progress bar")] = False,
     max_trials: Annotated[
-        int | None, typer.Option("--max-trials", help="stop after this many trials (resume later to finish)")
+        int | None, typer.Option("--max-trials", min=0, help="stop after this many trials (resume later to finish)")
     ] = None,
 ) -> None:
-    """Train the modular learner in simulation per CONFIG."""
-    from modlearn.training import read_metrics, train
+    """Train the modular learner in simulation per CONFIG. SIGINT (Ctrl-C) or SIGTERM stops at the
+    end of the current trial with a checkpoint (exit 130 / 143); --resume continues exactly."""
+    from modlearn.training import CONFIG, TrainingInterrupted, checkpoint_folder, load_run_config, read_metrics, train
 
     plugins = get_plugins()
     if resume is not None:
-        if not (resume / "config.yaml").exists():
-            fail(f"{resume}: not a run directory (no config.yaml)")
-        cfg, target = None, resume
-        from modlearn.training import load_run_config
-
+        if config is not None or set_ or run_dir is not None:
+            given = ", ".join(x for x, v in (("CONFIG", config), ("--set", set_), ("--run-dir", run_dir)) if v)
+            fail(f"--resume continues a run with the config it was started with ({resume / CONFIG}): {given} cannot "
+                 "be given with it; start a new run to change the config")  # fmt: skip
+        if not (resume / CONFIG).is_file():
+            fail(f"{resume}: not a run directory (no {CONFIG})")
         try:
             cfg = load_run_config(resume, plugins)
         except ConfigError as exc:
             fail(str(exc))
+        target = resume
     elif config is None:
         fail("train needs a CONFIG file or --resume RUN_DIR")
         return
     else:
         cfg, target = load_or_exit(config, set_), run_dir
     total = sum(s.trials for s in cfg.schedule)
-    start = len(read_metrics(resume)) if resume else 0
+    start = 0
+    folder = checkpoint_folder(resume) if resume is not None else None
+    if folder is not None:  # where the bar starts; the checkpoint itself is checked by train()
+        try:
+            start = int(json.loads((folder / "progress.json").read_text())["trials_done"])
+        except (OSError, ValueError, KeyError, TypeError):
+            start = 0
     with Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
         TimeElapsedColumn(), disable=quiet, console=out,
     ) as progress:  # fmt: skip
-        task = progress.add_task(cfg.name, total=total, completed=min(start, total), info="")
+        task = progress.add_task(cfg.name, total=total, completed=min(max(start, 0), total), info="")
 
         def on_trial(rec, recent) -> None:
             rate = sum(recent) / len(recent)
             progress.update(task, completed=rec["trial"] + 1,
                             info=f"success(50) {rate:.2f}  modules {rec['modules']}  {rec['opponent']}")  # fmt: skip
 
+        def notify(message: str) -> None:
+            progress.console.print(f"modlearn: {message}", markup=False, highlight=False, style=None, soft_wrap=True)
+
         try:
             run = train(cfg, run_dir=target, resume=resume is not None, plugins=plugins, on_trial=on_trial,
-                        stop_after=max_trials)  # fmt: skip
+                        stop_after=max_trials, notify=notify)  # fmt: skip
+        except TrainingInterrupted as exc:
+            progress.stop()
+            fail(exc.message, exc.exit_code)
         except ConfigError as exc:
             fail(str(exc))
         except ValueError as exc:
             fail(f"error: {exc}")
+        except OSError as exc:
+            where = exc.filename or (target if target is not None else cfg.output_dir)
+            message = f"error: {where}: {exc.strerror or exc}"
+            # the run the failed write belongs to: its checkpoint stands
+            found = [d for d in Path(where).parents[:3] if (d / CONFIG).is_file() and checkpoint_folder(d)]
+            if found:
+                try:
+                    done = json.loads((checkpoint_folder(found[0]) / "progress.json").read_text())["trials_done"]
+                    message += f"; the checkpoint after trial {done} stands"
+                except (OSError, ValueError, KeyError, TypeError):
+                    message += "; the last checkpoint stands"
+                message += f": continue with modlearn train --resume {found[0]} once the cause is fixed"
+            fail(message, 1)
         except KeyboardInterrupt:
             fail("interrupted; the last checkpoint stands: continue with --resume", 130)
     recs = read_metrics(run.directory)
