@@ -150,6 +150,8 @@ def test_any_bytes_or_telemetry_values_never_raise_and_bad_values_degrade(sim_ro
             st_ = d.status()
             assert all(math.isfinite(v) for v in (st_.odometry.x, st_.odometry.y, st_.odometry.theta,
                                                   *st_.odometry.velocity.as_tuple()))  # fmt: skip
+        rover.link.inbox.append(b"\x00" * 300)  # a stream: a frame cut short waits for its length; then rescanned
+        cycle(d, clock, BodyVelocity(0.1, 0, 0))
         assert d.status().counters.get("ignored_bad_value", 0) == bad
         if bad:
             assert d.health in (Health.DEGRADED, Health.DEAD)
