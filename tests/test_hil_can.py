@@ -54,7 +54,7 @@ def test_trained_agent_kicks_the_ball_over_the_virtual_bus(trained_run, tmp_path
     assert kicked_at or any(e["kicks"] for e in summary["episodes"]), summary["episodes"]
     assert not ball_speed or max(ball_speed) > 1.0  # a kick, not a push
     assert dep.emulator.kicks > 0  # the kick went over the bus
-    assert summary["kick_requests"] > 0 and summary["drive"]["kicks"] > 0
+    assert summary["kicks"] > 0 and summary["kicks"] == sum(e["kicks"] for e in summary["episodes"])  # one count
     assert summary["drive"]["health"] in ("OK", "DEGRADED") and not summary["drive"]["estop"]
     # the loop ran on its 30 Hz clock; its jitter is for benchmarks/bench_can_loop.py to judge on a quiet machine
     assert 20 < summary["rate_hz"] < 35 and summary["p99_jitter_ms"] >= 0

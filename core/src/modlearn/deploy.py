@@ -12,8 +12,14 @@ Each cycle is read -> update -> write (:class:`modlearn.hardware.RobotEnvironmen
 and the perception read (a simulating perception is first actuated with the drive's measured
 velocity: hardware-in-the-loop), the agent decides (a new decision when the discrete state
 changes or ``hold_max_frames`` frames passed, as in training with ``hold_action``), and the
-drive writes. Ctrl-C, the end of ``duration_s``, a DEAD drive or any exception stop the wheels,
-deactivate and clean up both components (and stop the emulator of ``--emulate``).
+drive writes. Ctrl-C (SIGINT), SIGTERM, the end of ``duration_s``, a DEAD drive or any exception
+stop the wheels, deactivate and clean up both components (and stop the emulator of
+``--emulate``); a signal that comes during that stop sequence does not cut it short. The command
+then exits 130 (SIGINT) or 143 (SIGTERM) with a message.
+
+Kicks are counted once, by the drive (kicks the device confirmed, :attr:`DriveStatus.kicks`): the
+summary's ``kicks`` and each episode's ``kicks`` (the drive's kicks during it; an episode cut
+short by the end of the run is recorded as ``unfinished``) add up.
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ from __future__ import annotations
 import contextlib
 import gc
 import json
+import math
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -32,7 +40,7 @@ import numpy as np
 import typer
 from pydantic import BaseModel, ConfigDict, Field, create_model
 
-from modlearn.cli import app, fail, out
+from modlearn.cli import app, err, fail, out
 from modlearn.config import ConfigError, _slot_union, read_yaml, validate_model
 from modlearn.hardware import Health, Observation, RobotEnvironment, TernaryActions
 from modlearn.learner import ModularAgent
@@ -143,7 +151,6 @@ class LoopStats:
     periods: list[float] = field(default_factory=list)
     latencies: list[float] = field(default_factory=list)
     episodes: list[dict[str, Any]] = field(default_factory=list)
-    kick_requests: int = 0
     selected: int = 0
     modules_used: set[int] = field(default_factory=set)
     last: Any = None  # the last CycleResult
@@ -163,7 +170,6 @@ class LoopStats:
             "max_jitter_ms": round(max(j) * 1000, 4) if j else 0.0,
             "p50_latency_ms": round(percentile_ms(self.latencies, 50), 4),
             "p99_latency_ms": round(percentile_ms(self.latencies, 99), 4),
-            "kick_requests": self.kick_requests,
             "modules_used": sorted(self.modules_used),
             "episodes": self.episodes,
         }
@@ -187,6 +193,35 @@ class Deployment:
         self.robot = RobotEnvironment(self.drive, self.perception, auto_kick=cfg.auto_kick)
         self.emulator = self.drive.make_emulator() if emulate else None
         self.status = "not started"
+        self.started = False  #: the robot was started (both components active)
+        self.signal: int | None = None  #: the signal that ended the run (SIGINT, SIGTERM)
+        self._in_loop = self._stopping = False
+        self._current: int | None = None  # the episode in progress
+
+    @contextlib.contextmanager
+    def _stop_signals(self):
+        """SIGINT and SIGTERM end the run with the stop sequence: inside the loop at the end of
+        the cycle, elsewhere (starting) at once; during the stop sequence they are only noted.
+        Only in the main thread (where Python delivers signals)."""
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def handler(signum: int, frame: Any) -> None:
+            if self.signal is None:
+                self.signal = signum
+            if not (self._in_loop or self._stopping):
+                raise KeyboardInterrupt
+
+        old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, h in old.items():
+                signal.signal(sig, h)
+
+    def _signal_status(self) -> str:
+        return "terminated" if self.signal == signal.SIGTERM else "interrupted"
 
     def run(
         self,
@@ -201,7 +236,7 @@ class Deployment:
         duration_s = duration_s if duration_s is not None else cfg.duration_s
         stats = LoopStats(period=1.0 / cfg.rate_hz)
         self.status = "running"
-        with no_gc_pauses():
+        with self._stop_signals(), no_gc_pauses():
             return self._run(stats, duration_s, on_cycle, stop)
 
     def _run(self, stats: LoopStats, duration_s: float | None, on_cycle: Callable[[LoopStats], None] | None,
@@ -211,13 +246,20 @@ class Deployment:
             if self.emulator is not None:
                 self.emulator.start()
             self.robot.start()
+            self.started = True
             episode = 0
             obs = self.robot.reset(seed=cfg.seed)
+            self._current = episode
+            kicks0 = self.drive.status().kicks  # the drive's kicks at the episode's start
             agent.begin_trial(episode)
             decided, action, held = obs.state, agent.act(obs.state, explore=cfg.explore), 0
             start = last = time.perf_counter()
             deadline = start
+            self._in_loop = True
             while True:
+                if self.signal is not None:
+                    self.status = self._signal_status()
+                    break
                 if stop is not None and stop.is_set():
                     self.status = "stopped"
                     break
@@ -234,13 +276,17 @@ class Deployment:
                 last = now
                 obs = self.robot.sense(now)
                 if obs.done:
-                    stats.episodes.append(self._episode_record(episode, obs))
+                    kicks = self.drive.status().kicks
+                    stats.episodes.append(self._episode_record(episode, obs, kicks - kicks0))
+                    kicks0 = kicks
+                    self._current = None
                     episode += 1
                     if cfg.episodes is not None and episode >= cfg.episodes:
                         self.status = "completed"
                         break
                     gc.collect()
                     obs = self.robot.reset(seed=cfg.seed + episode)
+                    self._current = episode
                     agent.begin_trial(episode)
                     decided, action, held = obs.state, agent.act(obs.state, explore=cfg.explore), 0
                 else:
@@ -252,7 +298,6 @@ class Deployment:
                 stats.modules_used.add(agent.active)
                 result = self.robot.act(obs, actions.velocity(action), now)
                 stats.cycles += 1
-                stats.kick_requests += int(result.kick)
                 stats.latencies.append(result.frame_sent - obs.stamp)
                 stats.last = result
                 if on_cycle is not None:
@@ -261,24 +306,36 @@ class Deployment:
                     self.status = "fault: " + "; ".join(result.status.errors[-2:])
                     break
         except KeyboardInterrupt:
-            self.status = "interrupted"
+            self.status = self._signal_status()
         except Exception as exc:
             self.status = f"fault: {type(exc).__name__}: {exc}"
         finally:
+            self._in_loop = False
             self._shutdown()
         summary = stats.summary()
         summary["status"] = self.status
+        if self.signal is not None:
+            summary["signal"] = signal.Signals(self.signal).name
         final = self.drive.status()
+        if self._current is not None:  # the run ended inside an episode
+            stats.episodes.append({"episode": self._current, "outcome": "unfinished", "frames": None, "kicks": 0})
+        if stats.episodes:  # kicks confirmed after their episode's record (an acknowledgement in flight) count in it
+            stats.episodes[-1]["kicks"] += final.kicks - sum(e["kicks"] for e in stats.episodes)
+        summary["episodes"] = stats.episodes
+        summary["kicks"] = final.kicks
         summary["drive"] = {"health": final.health.name, "estop": final.estop, "errors": list(final.errors),
-                            "kicks": final.kicks, "counters": dict(final.counters)}  # fmt: skip
+                            "counters": dict(final.counters)}  # fmt: skip
         return summary
 
-    def _episode_record(self, episode: int, obs: Observation) -> dict[str, Any]:
+    def _episode_record(self, episode: int, obs: Observation, kicks: int) -> dict[str, Any]:
         outcome = obs.info.get("outcome")
         name = getattr(outcome, "name", str(outcome)).lower()
-        return {"episode": episode, "outcome": name, "frames": obs.info.get("frames"), "kicks": obs.info.get("kicks")}
+        return {"episode": episode, "outcome": name, "frames": obs.info.get("frames"), "kicks": kicks}
 
     def _shutdown(self) -> None:
+        """The stop sequence: wheels stopped, both components deactivated and cleaned up, the
+        emulator stopped; a signal now is only noted."""
+        self._stopping = True
         try:
             self.robot.stop()
         finally:
@@ -312,8 +369,9 @@ def deploy_command(
 ) -> None:
     """Drive the robot with a trained run's agent (gate included) at the camera rate.
 
-    Ctrl-C or any fault stops the wheels and deactivates. The 'virtual' CAN interface reaches
-    only this process: use --emulate for dry runs (or a SocketCAN vcan channel across processes).
+    Ctrl-C, SIGTERM or any fault stops the wheels and deactivates (exit 130 / 143 / 1). The
+    'virtual' CAN interface reaches only this process: use --emulate for dry runs (or a SocketCAN
+    vcan channel across processes).
     """
     from rich.live import Live
     from rich.text import Text
@@ -333,29 +391,43 @@ def deploy_command(
         fail(f"error: {exc}")
         return
     if duration is None and cfg.duration_s is None and cfg.episodes is None:
-        out.print("running until Ctrl-C")
-    with Live(Text("starting"), console=out, refresh_per_second=5, transient=False, auto_refresh=not quiet,
-              redirect_stdout=False) if not quiet else _NoLive() as live:  # fmt: skip
-        last = [0.0]
+        out.print("running until Ctrl-C or SIGTERM")
+    if quiet:
+        live: Any = _NoLive()
+    elif out.is_terminal:  # one line, redrawn; it goes away when the run ends
+        live = Live(Text("starting"), console=out, refresh_per_second=5, transient=True, redirect_stdout=False)
+    else:  # a log: whole lines, every few seconds
+        live = _LineStatus()
+    with live:
+        last = [-math.inf]
+        every = 0.2 if out.is_terminal else 5.0
 
         def on_cycle(stats: LoopStats) -> None:
             now = time.perf_counter()
-            if now - last[0] >= 0.2:
+            if now - last[0] >= every:
                 last[0] = now
                 live.update(Text(status_line(stats)))
 
         summary = dep.run(duration_s=duration, on_cycle=None if quiet else on_cycle)
+    status = summary["status"]
     if as_json:
         print(json.dumps(summary, indent=2, default=str))
     else:
         outcomes = ", ".join(e["outcome"] for e in summary["episodes"]) or "-"
-        out.print(f"{summary['status']}: {summary['cycles']} cycles at {summary['rate_hz']:.1f} Hz, jitter p50 "
+        out.print(f"{status}: {summary['cycles']} cycles at {summary['rate_hz']:.1f} Hz, jitter p50 "
                   f"{summary['p50_jitter_ms']:.2f} / p99 {summary['p99_jitter_ms']:.2f} ms, episodes: {outcomes}, "
-                  f"kicks {summary['drive']['kicks']}, drive {summary['drive']['health']}", markup=False)  # fmt: skip
-    if summary["status"].startswith("fault"):
+                  f"kicks {summary['kicks']}, drive {summary['drive']['health']}", markup=False, soft_wrap=True)  # fmt: skip
+    if status.startswith("fault"):
+        if not dep.started and not emulate:
+            err.print("hint: no device answered when the robot was started. Check the connection and that the "
+                      "controller is powered, or add --emulate for a dry run against the drive's emulator (the "
+                      "'virtual' CAN interface reaches only this process).", markup=False, soft_wrap=True)  # fmt: skip
         raise typer.Exit(1)
-    if summary["status"] == "interrupted":
-        raise typer.Exit(130)
+    if status in ("interrupted", "terminated"):
+        name = summary.get("signal", "SIGINT")
+        err.print(f"{status} by {name}: the wheels were stopped and the drive and perception deactivated "
+                  f"({summary['cycles']} cycles)", markup=False, soft_wrap=True)  # fmt: skip
+        raise typer.Exit(143 if name == "SIGTERM" else 130)
 
 
 class _NoLive:
@@ -367,3 +439,10 @@ class _NoLive:
 
     def update(self, *args: Any) -> None:
         pass
+
+
+class _LineStatus(_NoLive):
+    """The status for output that is not a terminal: each update a line of its own."""
+
+    def update(self, text: Any) -> None:
+        out.print(str(text), markup=False, soft_wrap=True)

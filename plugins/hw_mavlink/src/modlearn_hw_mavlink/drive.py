@@ -716,7 +716,7 @@ class MavlinkDrive(SafeDrive):
     def _kicker(self, on: bool) -> None:
         k = self.config.kicker
         if on:
-            self._count("kick_requests")
+            self._count("kick_commands_sent")
         done = self._on_kick_ack if on else self._report("kicker off")
         if k.method == "servo":
             self.command_async(p.CMD_DO_SET_SERVO, k.output, k.pwm_on if on else k.pwm_off,

@@ -1,0 +1,77 @@
+"""deploy's stop on signals and its output: SIGTERM runs the stop sequence like Ctrl-C and exits
+143 with a message; status lines never run together; a start with no device gives a hint."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import modlearn.deploy  # noqa: F401  (the deploy command joins the app)
+import yaml
+from modlearn.cli import app
+from typer.testing import CliRunner
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def deploy_cfg(tmp_path: Path, **extra) -> Path:
+    data = yaml.safe_load((ROOT / "examples" / "deploy_can_hil.yaml").read_text())
+    data["drive"]["channel"] = f"sig-{os.getpid()}-{len(list(tmp_path.iterdir()))}"
+    data.update(extra)
+    path = tmp_path / f"deploy{len(list(tmp_path.iterdir()))}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_sigterm_runs_the_stop_sequence_and_exits_143(trained_run, tmp_path):
+    path = deploy_cfg(tmp_path, episodes=None, duration_s=None)
+    modlearn = str(Path(sys.executable).with_name("modlearn"))  # the installed command
+    proc = subprocess.Popen([modlearn, "deploy", str(path), "--run", str(trained_run),
+                             "--emulate", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=tmp_path)  # fmt: skip
+    try:
+        line = proc.stdout.readline()  # "running until ...", then the first status line (not a terminal)
+        while line and not line.startswith("rate "):
+            line = proc.stdout.readline()
+        assert line.startswith("rate "), proc.stderr.read()
+        proc.send_signal(signal.SIGTERM)
+        out, errs = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 143, errs
+    assert "terminated by SIGTERM: the wheels were stopped and the drive and perception deactivated" in errs
+    assert "Traceback" not in errs
+    summary = json.loads(out[out.index("{"):])
+    assert summary["status"] == "terminated" and summary["signal"] == "SIGTERM" and summary["cycles"] > 0
+    # the stop sequence ran: the host watchdog never had to act, the controller was disarmed
+    assert summary["drive"]["health"] in ("OK", "DEGRADED") and summary["episodes"][-1]["outcome"] == "unfinished"
+    assert summary["kicks"] == sum(e["kicks"] for e in summary["episodes"])
+
+
+def test_status_lines_do_not_run_together_and_one_kick_count(trained_run, tmp_path):
+    path = deploy_cfg(tmp_path, episodes=None, duration_s=None)
+    res = CliRunner().invoke(app, ["deploy", str(path), "--run", str(trained_run), "--emulate", "--duration", "1"])
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    assert lines[0] == "running until Ctrl-C or SIGTERM" or lines[0].startswith("rate ")
+    assert any(ln.startswith("rate ") for ln in lines)  # status lines, each a line of its own
+    final = [ln for ln in lines if ln.startswith("completed:")]
+    assert len(final) == 1 and "kicks " in final[0]
+    assert not any("rate " in ln and not ln.startswith("rate ") for ln in lines)
+
+
+def test_no_device_and_no_emulate_gives_a_hint(trained_run, tmp_path):
+    path = deploy_cfg(tmp_path, episodes=None, duration_s=None)
+    data = yaml.safe_load(path.read_text())
+    data["drive"]["startup_timeout_s"] = 0.2
+    path.write_text(yaml.safe_dump(data))
+    res = CliRunner().invoke(app, ["deploy", str(path), "--run", str(trained_run), "--quiet"])
+    assert res.exit_code == 1
+    assert "no heartbeat from node(s) [0]" in res.output and "hint: no device answered" in res.output
+    assert "--emulate" in res.output and "Traceback" not in res.output
