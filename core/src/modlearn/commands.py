@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -68,7 +69,7 @@ def train_command(
                             info=f"success(50) {rate:.2f}  modules {rec['modules']}  {rec['opponent']}")  # fmt: skip
 
         def notify(message: str) -> None:
-            progress.console.print(f"modlearn: {message}", markup=False, highlight=False, style=None, soft_wrap=True)
+            print(f"modlearn: {message}", file=sys.stderr, flush=True)
 
         try:
             run = train(cfg, run_dir=target, resume=resume is not None, plugins=plugins, on_trial=on_trial,

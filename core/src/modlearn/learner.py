@@ -330,19 +330,25 @@ class ModularAgent:
             if state.get(key) != want:
                 raise bad(key, f"{state.get(key)!r}, but the run's config and environment give {want!r}")
         n = count("n_modules", 1, self.cfg.max_modules)
+        gate_state, steps, held_state, files = (state.get(k) for k in ("gate", "steps_selected", "held", "files"))
+        seen = {"gate.n_modules": gate_state.get("n_modules") if isinstance(gate_state, dict) else None,
+                "steps_selected": len(steps) if isinstance(steps, list) else None,
+                "held": len(held_state) if isinstance(held_state, list) else None,
+                "files": sum(f"module{i}.predictor" in files for i in range(len(files)))
+                if isinstance(files, dict) else None}  # fmt: skip
+        if any(v is not None and v != n for v in seen.values()):
+            raise bad("n_modules", f"{n}, but " + ", ".join(f"{k} has {v}" for k, v in seen.items() if v is not None)
+                      + " (the fields disagree)")  # fmt: skip
         active = count("active", 0, n - 1)
         feed_left, feed_trials_left = count("feed_left"), count("feed_trials_left")
-        steps = state.get("steps_selected")
         if not isinstance(steps, list) or len(steps) != n or any(
             not isinstance(x, int) or isinstance(x, bool) or x < 0 for x in steps
         ):  # fmt: skip
             raise bad("steps_selected", f"expected {n} step counts, got {str(steps)[:80]}")
-        held = self._read_held(state.get("held"), n, bad)
-        gate_state = state.get("gate")
+        held = self._read_held(held_state, n, bad)
         if not isinstance(gate_state, dict) or gate_state.get("n_modules", n) != n:
             got = gate_state.get("n_modules") if isinstance(gate_state, dict) else gate_state
             raise bad("gate.n_modules", f"{got!r} disagrees with n_modules {n}")
-        files = state.get("files")
         if not isinstance(files, dict) or not all(isinstance(v, str) for v in files.values()):
             raise bad("files", "expected a mapping of module file names to SHA-256 digests")
         expected = {f"module{i}.predictor" for i in range(n)}
