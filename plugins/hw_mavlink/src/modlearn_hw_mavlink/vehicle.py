@@ -88,6 +88,7 @@ class FakeVehicle:
         self.released_channels: set[int] = set()  #: of the last RC override: ours released to the radio
         self.motion_log: deque[tuple[float, str, dict[str, Any]]] = deque(maxlen=2000)
         self.commands: list[tuple[int, tuple[float, ...], int]] = []  # (command, params, confirmation)
+        self.command_log: deque[tuple[float, int, tuple[float, ...]]] = deque(maxlen=2000)  # (perf_counter, command, params)
         self.gcs_heartbeats = 0
         self.last_gcs_heartbeat = -math.inf
         self.conn: Any = None
@@ -348,6 +349,7 @@ class FakeVehicle:
         cmd = int(m.command)
         prm = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
         self.commands.append((cmd, prm, int(m.confirmation)))
+        self.command_log.append((time.perf_counter(), cmd, prm))
         if cmd in self.no_ack:
             return
         if cmd in self.reject:
