@@ -187,6 +187,10 @@ REFUSED = {
     "metrics_torn_inside": (edit_metrics(lambda ls: ls[:39] + [ls[39][:20]]), ["metrics.jsonl", "torn"]),
     "metrics_deleted": (delete("metrics.jsonl"), ["metrics.jsonl", "0 complete lines"]),
     "config_deleted": (delete("config.yaml"), ["config.yaml"]),
+    "older_checkpoint": (lambda run: (run / "checkpoint" / "progress.json").write_text(json.dumps({"trials_done": AT})),
+                         ["progress.json", "version 1", "older modlearn"]),  # fmt: skip
+    "older_predictor": (lambda run: (run / "checkpoint" / "module0.predictor").write_bytes(b"MLCOUNTS" + bytes(40)),
+                        ["module0.predictor", "SHA-256"]),  # fmt: skip
 }
 
 

@@ -106,9 +106,11 @@ def write_arrays(
         f.write(np.array([crc], "<u4").tobytes())
 
 
-def read_arrays(path: str | Path, fmt: str, version: int) -> ArrayFile:
+def read_arrays(path: str | Path, fmt: str, version: int, *, older: Mapping[bytes, str] | None = None) -> ArrayFile:
     """Read what :func:`write_arrays` wrote, checking magic, length, checksum, the format name and
-    its version; any problem raises :class:`FileFormatError` naming the file and what is wrong."""
+    its version; any problem raises :class:`FileFormatError` naming the file and what is wrong.
+    ``older`` maps the first bytes of files an older modlearn wrote (before the container) to their
+    description, e.g. ``{b"MLCOUNTS": "version 1"}``: such a file is refused by that name."""
     path = Path(path)
 
     def bad(problem: str) -> FileFormatError:
@@ -120,6 +122,9 @@ def read_arrays(path: str | Path, fmt: str, version: int) -> ArrayFile:
         raise FileFormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
     if len(data) < _PREAMBLE + 4:
         raise bad(f"only {len(data)} bytes (truncated or empty)")
+    for prefix, what in (older or {}).items():
+        if data.startswith(prefix):
+            raise bad(f"it is {fmt} {what}, written by an older modlearn; this modlearn reads version {version} only")
     if data[:8] != MAGIC:
         raise bad(f"magic {data[:8]!r} is not {MAGIC!r} (a foreign file or one of an older format)")
     cversion, hlen = (int(x) for x in np.frombuffer(data[8:16], "<u4"))

@@ -294,9 +294,10 @@ def _read_progress(folder: Path, n_trials: int | None) -> dict[str, Any]:
     if not isinstance(progress, dict):
         raise CheckpointError(f"{path}: not a mapping")
     if progress.get("format") != "modlearn-progress" or progress.get("version") != CHECKPOINT_VERSION:
-        raise CheckpointError(f"{path}: format {progress.get('format')!r} version {progress.get('version')!r}; this "
-                              f"modlearn reads 'modlearn-progress' version {CHECKPOINT_VERSION} only (a checkpoint "
-                              "of an older modlearn cannot be resumed)")  # fmt: skip
+        what = (f"format {progress.get('format')!r} version {progress.get('version')!r}" if "format" in progress
+                else "version 1 (no format field: written by an older modlearn)")  # fmt: skip
+        raise CheckpointError(f"{path}: {what}; this modlearn reads 'modlearn-progress' version {CHECKPOINT_VERSION} "
+                              "only (a checkpoint of an older modlearn cannot be resumed)")  # fmt: skip
     done = progress.get("trials_done")
     if not isinstance(done, int) or isinstance(done, bool) or done < 0:
         raise CheckpointError(f"{path}: trials_done: {done!r} is not a trial count")

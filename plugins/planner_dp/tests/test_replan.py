@@ -102,3 +102,11 @@ def test_save_load_state(tmp_path):
         q.load_state(tmp_path / "junk.npz")
     with pytest.raises(ValueError, match="dp.npz"):
         DPPlanner(DPPlanner.Config(), n_states=S + 1, n_actions=A).load_state(tmp_path / "dp.npz")
+
+
+def test_a_file_of_the_older_format_is_refused_naming_file_and_version(tmp_path):
+    old = tmp_path / "v1.npz"  # version 1 was an .npz of its own
+    np.savez(old, V=np.zeros(S))
+    with pytest.raises(ValueError, match=r"version 1 \(an .npz\), written by an older modlearn") as exc:
+        DPPlanner(DPPlanner.Config(), n_states=S, n_actions=A).load_state(old)
+    assert str(old) in str(exc.value)

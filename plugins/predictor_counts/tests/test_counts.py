@@ -203,3 +203,31 @@ def test_transition_prob_tells_ending_and_reward_apart():
     assert pred.transition_prob(np.array([3]), np.array([1]), np.array([5]), np.array([True]))[0] == pred.prob(
         np.array([3]), np.array([1]), np.array([5])
     )[0]  # an unknown pair: the unseen-pair probability
+
+
+def test_a_file_of_the_older_format_is_refused_naming_file_and_version(tmp_path):
+    old = tmp_path / "v1.counts"  # what version 1 began with: its own magic and a u4 version
+    old.write_bytes(b"MLCOUNTS" + np.array([1, 2], "<u4").tobytes() + b"{}" + bytes(4))
+    with pytest.raises(ValueError, match="version 1, written by an older modlearn") as exc:
+        CountsPredictor.load(old)
+    assert str(old) in str(exc.value)
+
+
+def test_another_version_or_dtype_of_the_contents_is_refused(tmp_path):
+    from modlearn.io import read_arrays, write_arrays
+    from modlearn_predictor_counts import FORMAT_NAME
+
+    pred = make()
+    pred.update(np.array([1, 2]), np.array([0, 1]), np.array([2, 3]), np.array([0.5, 1.0]), np.array([False, True]))
+    pred.save(tmp_path / "m.counts")
+    meta, arrays = read_arrays(tmp_path / "m.counts", FORMAT_NAME, FORMAT_VERSION)
+    write_arrays(tmp_path / "v.counts", FORMAT_NAME, FORMAT_VERSION + 1, meta, arrays)
+    with pytest.raises(ValueError, match=f"format version {FORMAT_VERSION + 1}"):
+        CountsPredictor.load(tmp_path / "v.counts")
+    for name, dtype in (("ekey", np.int32), ("rsum", np.float32)):
+        write_arrays(tmp_path / "d.counts", FORMAT_NAME, FORMAT_VERSION, meta, {**arrays, name: arrays[name].astype(dtype)})
+        with pytest.raises(ValueError, match=f"'{name}' is"):
+            CountsPredictor.load(tmp_path / "d.counts")
+    write_arrays(tmp_path / "e.counts", FORMAT_NAME, FORMAT_VERSION, meta, {**arrays, "ecount": arrays["ecount"] + 1})
+    with pytest.raises(ValueError, match="d.counts|e.counts"):
+        CountsPredictor.load(tmp_path / "e.counts")

@@ -183,3 +183,14 @@ def test_transition_prob_scores_the_ending_too():
     goes_on = pred.transition_prob(*one, np.array([False]))[0]
     assert 0 < goes_on < ends <= pred.prob(*one)[0] + 1e-12  # the ending splits P(s')
     assert goes_on < 0.05 < 0.5 < ends
+
+
+def test_a_file_of_the_older_format_is_refused_naming_file_and_version(tmp_path):
+    import zipfile
+
+    old = tmp_path / "v1.nn"  # version 1 was a zip of meta.json, net.pt and log.npz
+    with zipfile.ZipFile(old, "w") as z:
+        z.writestr("meta.json", '{"format": "modlearn-predictor_nn", "version": 1}')
+    with pytest.raises(ValueError, match=r"version 1 \(a zip\), written by an older modlearn") as exc:
+        NeuralPredictor.load(old)
+    assert str(old) in str(exc.value)

@@ -274,7 +274,7 @@ class DPPlanner(Planner):
         def bad(problem: str) -> FileFormatError:
             return FileFormatError(f"{path}: not a readable dp planner file: {problem}")
 
-        meta, arrays = read_arrays(path, FORMAT_NAME, FORMAT_VERSION)
+        meta, arrays = read_arrays(path, FORMAT_NAME, FORMAT_VERSION, older={b"PK\x03\x04": "version 1 (an .npz)"})
         names = {"V", "state_ptr", "row_action", "qrow", "state_visits"}
         if set(arrays) != names:
             raise bad(f"arrays {sorted(arrays)} are not {sorted(names)}")

@@ -400,7 +400,7 @@ class CountsPredictor(Predictor):
         def bad(problem: str) -> FileFormatError:
             return FileFormatError(f"{path}: not a readable counts predictor file: {problem}")
 
-        meta, arrays = read_arrays(path, FORMAT_NAME, FORMAT_VERSION)
+        meta, arrays = read_arrays(path, FORMAT_NAME, FORMAT_VERSION, older={b"MLCOUNTS": "version 1"})
         try:
             config = cls.Config.model_validate(meta["config"])
             pred = cls(config, n_states=int(meta["n_states"]), n_actions=int(meta["n_actions"]), seed=int(meta["seed"]))

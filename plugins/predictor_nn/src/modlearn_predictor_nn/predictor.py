@@ -465,7 +465,7 @@ class NeuralPredictor(Predictor):
         def bad(problem: str) -> FileFormatError:
             return FileFormatError(f"{path}: not a readable nn predictor file: {problem}")
 
-        meta, arrays = read_arrays(path, FORMAT_NAME, FORMAT_VERSION)
+        meta, arrays = read_arrays(path, FORMAT_NAME, FORMAT_VERSION, older={b"PK\x03\x04": "version 1 (a zip)"})
         names = {f"log_{k}" for k in _LOG_COLS} | {"net_pt"}
         if set(arrays) != names:
             raise bad(f"arrays {sorted(arrays)} are not {sorted(names)}")
