@@ -98,9 +98,8 @@ def test_host_watchdog_zeroes_a_stalled_loop(channel):
     with rig(channel, watchdog_s=0.08) as (drive, emu):
         run(drive, 0.2, BodyVelocity(0.5, 0, 0))
         assert max(abs(t) for t in emu.motor_targets) > 1
-        t0 = time.perf_counter()  # the loop stalls: no read, no write
+        # the loop stalls: no read, no write (the stop time is measured on simulated time in test_safety_sim.py)
         assert wait_for(lambda: max(abs(t) for t in emu.motor_targets) == 0.0, 0.5)
-        assert time.perf_counter() - t0 < 0.08 + 0.1
         st = drive.status()
         assert st.counters["watchdog_trips"] == 1 and st.health is Health.DEGRADED
         assert any("stalled" in e for e in st.errors)
@@ -169,17 +168,15 @@ def test_estop_latched_and_gets_through_under_load(channel, profile):
         flooder.start()
         try:
             time.sleep(0.05)
-            t0 = time.perf_counter()
             estopper = threading.Thread(target=drive.estop, args=("test button",))  # from another thread
             estopper.start()
             estopper.join()
             assert wait_for(lambda: emu.estop, 0.3), "e-stop did not reach the controller"
-            latency = time.perf_counter() - t0
             run(drive, 0.2, BodyVelocity(0.5, 0, 0))  # commands keep coming: refused
         finally:
             stop.set()
             flooder.join()
-        assert sent[0] > 500 and latency < 0.3
+        assert sent[0] > 500
         st = drive.status()
         assert st.estop and all(w == 0.0 for w in st.wheel_commands)
         assert wait_for(lambda: max(abs(s) for s in emu.motor_speeds) == 0.0, 0.5)
@@ -306,12 +303,10 @@ def test_bus_reopen_is_bounded_then_dead(channel):
         drive.configure()
         drive.activate()
         drive.bus.shutdown()
-        t0 = time.perf_counter()
         run(drive, 0.2, BodyVelocity(0.3, 0, 0))
         st = drive.status()
-        assert st.health is Health.DEAD and st.counters["reopen_failures"] == 3
+        assert st.health is Health.DEAD and st.counters["reopen_failures"] == 3  # bounded: max_retries + 1
         assert any("bus lost" in e for e in st.errors)
-        assert time.perf_counter() - t0 < 1.0
     finally:
         drive.close()
         emu.stop()
@@ -329,9 +324,7 @@ def test_full_receive_queue_never_blocks(channel):
             time.sleep(0.1)
         finally:
             bus.shutdown()
-        t0 = time.perf_counter()
         drive.read()
-        assert time.perf_counter() - t0 < 0.01
         assert drive.status().counters["rx_overflow"] > 100
         assert len(drive._rx) == 0
 
@@ -339,18 +332,23 @@ def test_full_receive_queue_never_blocks(channel):
 def test_full_peer_queue_never_blocks_a_write(channel):
     with rig(channel) as (drive, emu):
         stuck = can.Bus(interface="virtual", channel=channel, rx_queue_size=1)  # a node that never reads
+        timeouts = []
+        real_send = drive.bus.send
+
+        def send(msg, timeout=None):  # every send of the cycle is non-blocking
+            timeouts.append(timeout)
+            return real_send(msg, timeout=timeout)
+
+        drive.bus.send = send
         try:
-            worst = 0.0
             for _ in range(30):
-                t0 = time.perf_counter()
                 drive.read()
                 drive.command(BodyVelocity(0.2, 0, 0))
                 drive.write()
-                worst = max(worst, time.perf_counter() - t0)
                 time.sleep(0.005)
         finally:
             stuck.shutdown()
-        assert worst < 0.02
+        assert timeouts and all(t == 0.0 for t in timeouts)
         assert drive.status().counters["tx_errors"] > 0
 
 

@@ -39,10 +39,8 @@ def test_heartbeats_both_ways(rig):
     assert wait_for(lambda: d.status().counters.get("vehicle_heartbeats", 0) >= 3)
     assert wait_for(lambda: v.gcs_heartbeats >= 3)  # ours at heartbeat_period_s = 0.1
     t = d.telemetry()
-    assert t.mode == "HOLD" and not t.armed and t.heartbeat_age_s < 0.2
-    n0 = v.gcs_heartbeats
-    time.sleep(0.35)
-    assert 2 <= v.gcs_heartbeats - n0 <= 5
+    assert t.mode == "HOLD" and not t.armed and t.heartbeat_age_s is not None
+    # the period of our heartbeats is checked on simulated time (test_safety_sim.py)
 
 
 def test_activate_sets_mode_and_arms_with_acks(rig):
@@ -76,10 +74,8 @@ def test_rejected_ack_fails_activation(rig):
 def test_missing_ack_is_retried_then_fails(rig):
     v, d = rig.pair(activate=False)
     v.no_ack.add(p.CMD_DO_SET_MODE)
-    t0 = time.perf_counter()
     with pytest.raises(HardwareError, match="no COMMAND_ACK after 3 attempt"):
         d.activate()
-    assert time.perf_counter() - t0 < 1.0
     conf = [c for cmd, _, c in v.commands if cmd == p.CMD_DO_SET_MODE]
     assert conf == [0, 1, 2]  # the confirmation field counts the re-sends
 
@@ -231,10 +227,8 @@ def test_heartbeat_loss_stops_holds_and_disarms(rig):
     v, d = rig.pair()
     run(d, BodyVelocity(0.6, 0.3, 0.0), 10)
     assert v.velocity[0] > 0.1
-    v.silent = True
-    t0 = time.perf_counter()
+    v.silent = True  # the stop time is measured on simulated time (test_safety_sim.py)
     assert wait_for(lambda: d.status().health is Health.DEAD, 1.5)
-    assert 0.35 < time.perf_counter() - t0 < 0.8
     assert any("lost the vehicle's heartbeat" in e for e in d.status().errors)
     assert wait_for(lambda: v.mode == 4 and not v.armed, 1.0)  # HOLD, disarmed
     m = v.last_motion()

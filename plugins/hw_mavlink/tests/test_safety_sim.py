@@ -195,6 +195,19 @@ def test_item6_an_arm_denial_leaves_the_vehicle_in_the_mode_it_was_found_in(sim_
 # --- heartbeat loss, watchdog and e-stop on simulated time -----------------------------------------
 
 
+def test_our_heartbeat_goes_out_every_heartbeat_period(sim_rover):
+    clock, rover, d = make(sim_rover, heartbeat_period_s=0.25)
+    try:
+        t0 = clock()
+        run_io(d, rover, clock, 2.0)
+        times = [t for t, m in rover.messages("HEARTBEAT", t0) if m.get_srcSystem() == 255]
+        assert len(times) == 8
+        assert all(b - a == pytest.approx(0.25, abs=0.011) for a, b in zip(times, times[1:], strict=False))
+    finally:
+        d.close()
+
+
+
 def test_heartbeat_loss_stops_at_the_timeout_while_the_loop_is_stalled(sim_rover):
     clock, rover, d = make(sim_rover)
     try:

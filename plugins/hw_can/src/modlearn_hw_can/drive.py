@@ -211,6 +211,7 @@ class CanDrive(SafeDrive):
                 self._error_times.append(now)
                 if msg.arbitration_id & CAN_ERR_BUSOFF:
                     self._count("bus_off")
+                    self._degrade()
                     self._reopen.set()
                 elif len(self._error_times) == self._error_times.maxlen and now - self._error_times[0] < 1.0:
                     self._error("bus error frames above the limit")
