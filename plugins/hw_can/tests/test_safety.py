@@ -377,3 +377,36 @@ def test_soak_100hz(channel, profile):
         assert st.counters.get("tx_errors", 0) == 0 and st.counters.get("rx_overflow", 0) == 0
         assert late < n * 0.1
         assert (st.kicks, emu.kicks) == (4, 4)
+
+
+def test_fuzzed_frames_under_every_id_never_raise_out_of_read(channel):
+    """Found item 2 with the real threads: random frames, half of them under the nodes' own
+    heartbeat and encoder ids, while the loop runs; read() never raises, every cycle writes."""
+    import random
+
+    rng = random.Random(16)
+    with rig(channel, "odrive") as (drive, emu):
+        own = [n << 5 | c for n in drive.nodes for c in (0x001, 0x009)]
+        bus = can.Bus(interface="virtual", channel=channel)
+        writes = 0
+        try:
+            for _ in range(200):
+                for _ in range(15):
+                    fid = rng.choice(own) if rng.random() < 0.5 else rng.randrange(0x800)
+                    data = bytes(rng.randrange(256) for _ in range(rng.choice((8, 8, 8, rng.randrange(9)))))
+                    bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+                drive.read()
+                drive.command(BodyVelocity(0.2, 0.0, 0.3))
+                drive.write()
+                writes += 1
+                st = drive.status()
+                assert all(math.isfinite(v) for v in (st.odometry.x, st.odometry.y, st.odometry.theta, *st.wheel_speeds))
+        finally:
+            bus.shutdown()
+        st = drive.status()
+        assert writes == 200 and drive._hb_counter >= 200
+        ignored = sum(v for k, v in st.counters.items() if k.startswith("ignored_"))
+        assert ignored > 1000 and st.counters.get("ignored_handler_error", 0) == 0
+        assert st.health is not Health.OK  # garbage under our own ids: DEGRADED, or DEAD on a heartbeat out of closed loop
+        if st.health is Health.DEAD:  # the wheels were stopped
+            assert wait_for(lambda: max(abs(t) for t in emu.motor_targets) == 0.0, 0.5)
