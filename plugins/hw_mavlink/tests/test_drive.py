@@ -355,3 +355,37 @@ def test_plugin_import_is_light_and_registered():
             "from modlearn.plugins import get_plugins; "
             "r = get_plugins().registry; assert 'mavlink' in r.kinds('drive'); assert 'pymavlink' not in sys.modules")  # fmt: skip
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_udpin_locks_on_the_vehicle_address(rig):
+    """With ``udpin`` the drive learns the vehicle's address from its first autopilot HEARTBEAT and
+    then takes (and sends to) that address only; a spoofer with the vehicle's system id is ignored."""
+    from modlearn_hw_mavlink.config import VehicleConfig
+    from modlearn_hw_mavlink.drive import MavlinkDrive
+    from modlearn_hw_mavlink.vehicle import FakeVehicle
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cfg = MavlinkDriveConfig(connection=f"udpin:127.0.0.1:{port}", heartbeat_period_s=0.1, heartbeat_timeout_s=0.4,
+                             watchdog_s=0.15, startup_timeout_s=2.0, command_timeout_s=0.1, confirm_timeout_s=0.5)  # fmt: skip
+    d = MavlinkDrive(cfg)
+    rig.drives.append(d)
+    d.configure()
+    v = FakeVehicle(cfg, VehicleConfig(heartbeat_period_s=0.05), address=f"udpout:127.0.0.1:{port}")
+    v.start()
+    rig.vehicles.append(v)
+    d.activate()
+    run(d, BodyVelocity(0.2, 0, 0), 5)
+    mod = p.mavlink2()
+    spoof = mod.MAVLink(None, srcSystem=1, srcComponent=1)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for _ in range(10):
+            s.sendto(bytes(spoof.heartbeat_encode(10, 3, 1, 11, 4).pack(spoof)), ("127.0.0.1", port))
+        run(d, BodyVelocity(0.2, 0, 0), 10)
+        st = d.status()
+        assert st.counters["ignored_other_address"] == 10 and st.health is not Health.DEAD
+        assert d.conn.clients == {d._peer} and d._peer[1] == v.conn.port.getsockname()[1]
+        s.settimeout(0.0)
+        with pytest.raises(BlockingIOError):
+            s.recv(1024)  # nothing was sent to the spoofer
