@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import errno
 import json
+import math
 import os
 import sys
 import traceback
+import typing
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -64,13 +66,9 @@ def user_errors() -> Iterator[None]:
     and its exit code (typer's and click's own exits and usage errors pass through)."""
     try:
         yield
-    except (typer.Exit, typer.Abort, KeyboardInterrupt, SystemExit):
-        raise
+    except (typer.Exit, typer.Abort, typer.TyperException, KeyboardInterrupt, SystemExit):
+        raise  # typer's exits and usage errors (bad parameters) are printed by typer, exit 2
     except Exception as exc:
-        import click
-
-        if isinstance(exc, click.exceptions.ClickException | click.exceptions.Exit | click.exceptions.Abort):
-            raise
         if isinstance(exc, OSError) and exc.errno == errno.EPIPE:
             raise  # a closed pipe (| head): click ends quietly
         if os.environ.get(TRACEBACK_ENV) == "1":
@@ -210,15 +208,47 @@ def _add_plugin_commands() -> None:
 _commands_added = False
 
 
-def main() -> None:
+def build_app() -> typer.Typer:
+    """The whole command line: the built-in commands and every loaded plugin's (once)."""
     global _commands_added
     if not _commands_added:
         from modlearn import commands, deploy, scaffold  # noqa: F401  (their commands join the app)
 
         _add_plugin_commands()
         _commands_added = True
+    return app
+
+
+def _finite(callback: Any) -> Any:
+    """A parameter callback that refuses NaN and infinities (then calls ``callback``)."""
+
+    def check(ctx: Any, param: Any, value: Any) -> Any:
+        for v in value if isinstance(value, list | tuple) else [value]:
+            if isinstance(v, float) and not math.isfinite(v):
+                raise typer.BadParameter(f"{v} is not a finite number")
+        return callback(ctx, param, value) if callback is not None else value
+
+    return check
+
+
+def _refuse_non_finite(command: Any) -> Any:
+    """No command takes NaN or an infinity for a number: every float parameter of ``command`` (a
+    click command tree, plugin commands included) is checked before its own callback."""
+    for param in getattr(command, "params", []):
+        descriptor = getattr(param, "type_descriptor", None)
+        annotation = getattr(descriptor, "annotation", None)
+        if annotation is float or float in typing.get_args(annotation):
+            param.callback = _finite(param.callback)
+    for sub in getattr(command, "commands", {}).values():
+        _refuse_non_finite(sub)
+    return command
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The ``modlearn`` entry point (``argv``: the arguments, default ``sys.argv[1:]``)."""
+    command = _refuse_non_finite(typer.main.get_command(build_app()))
     try:
-        app()
+        command.main(args=argv, prog_name="modlearn")
     except KeyboardInterrupt:
         err.print("interrupted")
         sys.exit(130)

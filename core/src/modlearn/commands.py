@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -11,8 +12,8 @@ from typing import Annotated
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from modlearn.cli import SetOption, app, fail, load_or_exit, out
-from modlearn.config import ConfigError, apply_override, read_yaml, validate_config
+from modlearn.cli import SetOption, app, err, fail, load_or_exit, out
+from modlearn.config import ConfigError, read_yaml, validate_config
 from modlearn.plugins import get_plugins
 
 
@@ -105,7 +106,7 @@ def train_command(
 @app.command("eval")
 def eval_command(
     run_dir: Annotated[Path, typer.Argument(help="a run directory")],
-    trials: Annotated[int, typer.Option(help="trials per opponent policy")] = 50,
+    trials: Annotated[int, typer.Option(min=1, help="trials per opponent policy")] = 50,
     as_json: Annotated[bool, typer.Option("--json")] = False,
     greedy: Annotated[bool, typer.Option("--greedy", help="no exploration at all")] = False,
 ) -> None:
@@ -132,7 +133,7 @@ def eval_command(
 def plot_command(
     run_dirs: Annotated[list[Path], typer.Argument(help="run directories (or folders of them)")],
     output: Annotated[Path, typer.Option("--out", "-o", help="PNG file")] = Path("success.png"),
-    window: Annotated[int, typer.Option(help="success rate over this many trials")] = 50,
+    window: Annotated[int, typer.Option(min=1, help="success rate over this many trials")] = 50,
 ) -> None:
     """Fig. 7-style success-rate curves of runs (runs under one folder are averaged)."""
     from modlearn.experiment import plot_curves
@@ -157,42 +158,71 @@ app.add_typer(experiment_app, name="experiment")
 @experiment_app.command("fig7")
 def fig7_command(
     config: Annotated[Path, typer.Option("--config", help="base config")] = Path("examples/passing.yaml"),
-    seeds: Annotated[int, typer.Option(help="seeds per condition")] = 10,
-    first_seed: Annotated[int, typer.Option(help="the first seed (seeds first .. first + N - 1)")] = 0,
+    seeds: Annotated[int, typer.Option(min=1, help="seeds per condition")] = 10,
+    first_seed: Annotated[int, typer.Option(min=0, help="the first seed (seeds first .. first + N - 1)")] = 0,
     output: Annotated[Path, typer.Option("--out", help="output folder")] = Path("runs/fig7"),
     conditions: Annotated[str, typer.Option(help="comma list of conditions")] = (
         "multi_sched,mono_sched,multi_nosched,mono_nosched,oracle_sched,oracle_step_sched,multi_sched_bayes,"
         "multi_nosched_bayes,multi_sched_noopening,mono_sched_noopening,oracle_sched_noopening,multi_sched_dither,"
         "mono_sched_dither,oracle_sched_dither,multi_sched_selfloops"
     ),
-    workers: Annotated[int, typer.Option(help="parallel processes")] = os.cpu_count() or 1,
+    workers: Annotated[int, typer.Option(min=1, help="parallel processes")] = os.cpu_count() or 1,
     executor: Annotated[str, typer.Option(help="local or ray (RAY_ADDRESS or --ray-address)")] = "local",
     ray_address: Annotated[str | None, typer.Option("--ray-address")] = None,
     set_: SetOption = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="OUT holds runs of another config: set them aside and run them again")
+    ] = False,
 ) -> None:
-    """The paper's Fig. 7: multi-module vs monolithic, with and without the schedule, plus the oracle."""
+    """The paper's Fig. 7: multi-module vs monolithic, with and without the schedule, plus the oracle.
+
+    Rerunning into the same --out keeps the finished runs and resumes the unfinished ones; Ctrl-C
+    or SIGTERM starts no new run and stops the running ones at a trial boundary with a checkpoint.
+    """
+    import shlex
+
+    from modlearn.config import apply_overrides, experiment_model
     from modlearn.experiment import fig7
 
-    try:
-        base, _ = read_yaml(config)
-        for assignment in set_ or []:
-            base = apply_override(base, assignment)
-        validate_config(base, get_plugins().registry, source=str(config))
-    except ConfigError as exc:
-        fail(str(exc))
+    registry = get_plugins().registry
+    base, root = read_yaml(config)
+    notes: list[str] = []
+    base, applied = apply_overrides(base, set_ or [], experiment_model(registry), notes)
+    validate_config(base, registry, source=str(config), root=root, overrides=applied)
+    for note in notes:
+        err.print(f"note: {note}", markup=False, soft_wrap=True)
     if ray_address:
         os.environ["RAY_ADDRESS"] = ray_address
     names = [c.strip() for c in conditions.split(",") if c.strip()]
     total = len(names) * seeds
     with Progress(TextColumn("fig7"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=out) as prog:
         task = prog.add_task("runs", total=total)
-        try:
-            summary = fig7(base, output, seeds=seeds, conditions=names, workers=workers, executor=executor,
-                           on_done=lambda _: prog.advance(task), first_seed=first_seed)  # fmt: skip
-        except ValueError as exc:
-            fail(f"error: {exc}")
-    for name, c in summary["conditions"].items():
+        result = fig7(base, output, seeds=seeds, conditions=names, workers=workers, executor=executor,
+                      on_done=lambda res: prog.advance(task) if res.status == "finished" else None,
+                      first_seed=first_seed, force=force)  # fmt: skip
+    for name, c in result.summary["conditions"].items():
         stages = "  ".join(f"{s['success_mean']:.2f}" for s in c["stages"])
         out.print(f"{name:>20}: stage success {stages}  modules {c['final_modules']}  "
-                  f"sel.acc {c['stage3_selection_accuracy']}")  # fmt: skip
-    out.print(f"wrote {output / 'summary.json'} and {output / 'fig7.png'}")
+                  f"sel.acc {c['stage3_selection_accuracy']}", markup=False, soft_wrap=True)  # fmt: skip
+    n_runs = sum(len(c["run_dirs"]) for c in result.summary["conditions"].values())
+    out.print(f"wrote {output / 'summary.json'} and {output / 'fig7.png'} ({n_runs} finished runs)", markup=False,
+              soft_wrap=True)  # fmt: skip
+    for res in result.with_status("failed"):
+        err.print(f"{res.run_dir}: failed: {res.error}", markup=False, soft_wrap=True)
+    if result.signum is not None or result.with_status("failed"):
+        again = ["modlearn", "experiment", "fig7", "--config", str(config), "--seeds", str(seeds), "--first-seed",
+                 str(first_seed), "--out", str(output), "--conditions", ",".join(names), "--workers", str(workers),
+                 "--executor", executor]  # fmt: skip
+        for assignment in set_ or []:
+            again += ["--set", assignment]
+        stopped = result.with_status("interrupted")
+        at = ", ".join(f"{Path(r.run_dir).parent.name}/{Path(r.run_dir).name} at trial {r.trials_done}" for r in stopped)
+        finished, waiting = len(result.with_status("finished")), len(result.with_status("cancelled"))
+        pending = total - finished - len(result.with_status("failed"))
+        what = (f"interrupted by {signal.Signals(result.signum).name}" if result.signum is not None
+                else f"{len(result.with_status('failed'))} run(s) failed")  # fmt: skip
+        err.print(f"{what}: {finished} of {total} runs finished" + (f", {len(stopped)} stopped with a checkpoint ({at})"
+                  if stopped else "") + (f", {waiting} not started" if waiting else "")
+                  + (f"; continue ({pending} to go) with: {shlex.join(again)}" if pending else ""),
+                  markup=False, soft_wrap=True)  # fmt: skip
+        raise typer.Exit(128 + result.signum if result.signum is not None else 1)

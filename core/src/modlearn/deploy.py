@@ -361,7 +361,7 @@ def deploy_command(
     config: Annotated[Path, typer.Argument(help="a deploy YAML (drive, perception, loop options)")],
     run: Annotated[Path, typer.Option("--run", help="the run directory whose checkpoint is deployed")],
     emulate: Annotated[bool, typer.Option("--emulate", help="run the drive's device emulator in this process")] = False,
-    duration: Annotated[float | None, typer.Option("--duration", help="stop after S seconds")] = None,
+    duration: Annotated[float | None, typer.Option("--duration", min=0.0, help="stop after S seconds")] = None,
     rate: Annotated[float | None, typer.Option("--rate", help="control-loop rate [Hz] (default: the config's)")] = None,
     episodes: Annotated[int | None, typer.Option("--episodes", help="stop after N episodes")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="no live status line")] = False,

@@ -3,20 +3,29 @@
 from __future__ import annotations
 
 import copy
+import errno
 import json
+import multiprocessing
 import os
+import re
+import signal
+import sys
+import threading
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
+import yaml
 
 from modlearn.analysis import mean_ci95, success_curve, summarize_run
-from modlearn.config import validate_config
+from modlearn.config import ConfigError, read_yaml, validate_config
 from modlearn.gates import FitConfig
+from modlearn.io import atomic_write
 from modlearn.plugins import get_plugins
-from modlearn.training import read_metrics, train
+from modlearn.registry import did_you_mean
+from modlearn.training import CONFIG, PROGRESS, TrainingInterrupted, checkpoint_folder, read_metrics, train
 
 MONO = {"agent": {"max_modules": 1, "new_module": {"enabled": False}}}
 #: the ``*_noopening`` conditions: acting from a trial's first step and putting every trial into its
@@ -88,46 +97,184 @@ def condition_config(base: dict[str, Any], condition: str, seed: int, out: Path)
     return data
 
 
-def _job(data: dict[str, Any], run_dir: str) -> str:
+#: the experiment's own record in its output folder: the resolved base config and what ran
+SPEC = "experiment.json"
+SPEC_FORMAT, SPEC_VERSION = "modlearn-experiment", 1
+
+
+class JobResult(NamedTuple):
+    """What became of one run: ``finished`` (all its trials), ``interrupted`` (stopped at a trial
+    boundary with a checkpoint), ``cancelled`` (not started) or ``failed`` (``error`` says why)."""
+
+    run_dir: str
+    status: str
+    trials_done: int = 0
+    error: str = ""
+
+
+class ExperimentResult(NamedTuple):
+    summary: dict[str, Any]  #: summary.json: every finished run in the output folder
+    results: list[JobResult]  #: the runs of this call, skipped ones (finished before) included
+    signum: int | None  #: the signal that stopped the call (SIGINT, SIGTERM), if one did
+
+    def with_status(self, status: str) -> list[JobResult]:
+        return [r for r in self.results if r.status == status]
+
+
+def trials_done(run_dir: str | Path) -> int | None:
+    """The trials a run's checkpoint covers (its progress.json), or None without a readable one."""
+    folder = checkpoint_folder(Path(run_dir))
+    if folder is None:
+        return None
+    try:
+        done = json.loads((folder / PROGRESS).read_text(encoding="utf-8")).get("trials_done")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return done if isinstance(done, int) and not isinstance(done, bool) else None
+
+
+def n_trials(data: dict[str, Any]) -> int:
+    return sum(int(s["trials"]) for s in data["schedule"])
+
+
+#: set in each local worker process: the experiment asks its runs to stop through it
+_STOP: Any = None
+
+
+def _init_worker(stop: Any) -> None:
+    """A local worker: its own process group (a Ctrl-C at the terminal reaches the experiment, which
+    tells the workers, once), signals ignored between runs (a run handles them while it trains)."""
+    global _STOP
+    _STOP = stop
+    os.setpgrp()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+
+
+def _job(data: dict[str, Any], run_dir: str) -> JobResult:
+    """Run, or resume from its checkpoint, one run; a stop request of the experiment ends it at the
+    next trial boundary with a checkpoint (the training loop's own SIGINT path)."""
+    stop = _STOP
+    if stop is not None and stop.is_set():
+        return JobResult(run_dir, "cancelled")
     plugins = get_plugins()
-    cfg = validate_config(data, plugins.registry, source=f"{run_dir}/config")
-    train(cfg, run_dir=Path(run_dir), plugins=plugins)
-    return run_dir
+    asked = []
+
+    def on_trial(rec: dict[str, Any], recent: Any) -> None:
+        if stop is not None and stop.is_set() and not asked:
+            asked.append(True)
+            signal.raise_signal(signal.SIGINT)  # the loop checkpoints after this trial and stops
+
+    try:
+        cfg = validate_config(data, plugins.registry, source=f"{run_dir}/config")
+        resume = checkpoint_folder(Path(run_dir)) is not None
+        train(cfg, run_dir=Path(run_dir), resume=resume, plugins=plugins, on_trial=on_trial,
+              notify=lambda note: print(f"modlearn: {run_dir}: {note}", file=sys.stderr))  # fmt: skip
+    except TrainingInterrupted as exc:
+        return JobResult(run_dir, "interrupted", exc.trials_done)
+    except (ValueError, OSError) as exc:  # a damaged run, a full disk: the others go on
+        return JobResult(run_dir, "failed", trials_done(run_dir) or 0, str(exc))
+    return JobResult(run_dir, "finished", trials_done(run_dir) or 0)
+
+
+class _Signals:
+    """SIGINT and SIGTERM, while jobs run: noted (the first one's number), not raised."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is None:
+            self.signum = signum
+            print(f"modlearn: {signal.Signals(signum).name}: no new runs start; the running ones stop at their next "
+                  "trial with a checkpoint", file=sys.stderr, flush=True)  # fmt: skip
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
 
 
 def run_jobs(jobs: list[tuple[dict[str, Any], str]], *, workers: int, executor: str = "local",
-             on_done: Callable[[str], None] | None = None) -> list[str]:  # fmt: skip
-    """Run ``(config, run_dir)`` jobs on local processes or a Ray cluster."""
-    if executor == "ray":
-        import ray  # optional dependency: pip install "modlearn[ray]"
-
-        if not ray.is_initialized():
-            ray.init(address=os.environ.get("RAY_ADDRESS") or None, num_cpus=None if os.environ.get("RAY_ADDRESS") else workers)
-        remote = ray.remote(num_cpus=1)(_job)
-        refs = [remote.remote(d, r) for d, r in jobs]
-        done = []
-        for ref in refs:
-            done.append(ray.get(ref))
-            if on_done:
-                on_done(done[-1])
-        return done
-    if executor != "local":
+             on_done: Callable[[JobResult], None] | None = None) -> tuple[list[JobResult], int | None]:  # fmt: skip
+    """Run ``(config, run_dir)`` jobs on local processes or a Ray cluster; each run is resumed from
+    its checkpoint if it has one. SIGINT or SIGTERM cancels the jobs not started and stops the
+    running ones at a trial boundary with a checkpoint. Returns the results and the signal."""
+    if executor not in ("local", "ray"):
         raise ValueError(f"unknown executor '{executor}'; use 'local' or 'ray'")
-    if workers <= 1:
-        done = []
-        for d, r in jobs:
-            done.append(_job(d, r))
-            if on_done:
-                on_done(done[-1])
-        return done
-    done = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(_job, d, r) for d, r in jobs]
-        for fut in as_completed(futures):
-            done.append(fut.result())
-            if on_done:
-                on_done(done[-1])
-    return done
+    if workers < 1:
+        raise ValueError(f"workers: {workers}; at least 1")
+    results: list[JobResult] = []
+
+    def finish(res: JobResult) -> None:
+        results.append(res)
+        if on_done:
+            on_done(res)
+
+    if not jobs:
+        return results, None
+    with _Signals() as caught:
+        if executor == "ray":
+            _run_ray(jobs, workers, caught, finish)
+        else:
+            _run_local(jobs, workers, caught, finish)
+    return results, caught.signum
+
+
+def _run_local(jobs: list[tuple[dict[str, Any], str]], workers: int, caught: _Signals,
+               finish: Callable[[JobResult], None]) -> None:  # fmt: skip
+    ctx = multiprocessing.get_context()
+    stop = ctx.Event()
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_init_worker,
+                             initargs=(stop,)) as pool:  # fmt: skip
+        futures = {pool.submit(_job, d, r): r for d, r in jobs}
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            for fut in sorted(done, key=lambda f: futures[f]):
+                if fut.cancelled():
+                    finish(JobResult(futures[fut], "cancelled"))
+                elif fut.exception() is not None:
+                    exc = fut.exception()
+                    finish(JobResult(futures[fut], "failed", trials_done(futures[fut]) or 0,
+                                     f"{type(exc).__name__}: {exc}"))  # fmt: skip
+                else:
+                    finish(fut.result())
+            if caught.signum is not None and not stop.is_set():
+                stop.set()
+                for fut in pending:
+                    fut.cancel()
+
+
+def _run_ray(jobs: list[tuple[dict[str, Any], str]], workers: int, caught: _Signals,
+             finish: Callable[[JobResult], None]) -> None:  # fmt: skip
+    import ray  # optional dependency: pip install "modlearn[ray]"
+
+    if not ray.is_initialized():
+        ray.init(address=os.environ.get("RAY_ADDRESS") or None, num_cpus=None if os.environ.get("RAY_ADDRESS") else workers)
+    remote = ray.remote(num_cpus=1)(_job)
+    refs = {remote.remote(d, r): r for d, r in jobs}
+    pending, cancelled = list(refs), False
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1, timeout=0.2)
+        for ref in ready:
+            try:
+                finish(ray.get(ref))
+            except ray.exceptions.TaskCancelledError:
+                done = trials_done(refs[ref])
+                finish(JobResult(refs[ref], "interrupted" if done else "cancelled", done or 0))
+            except ray.exceptions.RayError as exc:
+                finish(JobResult(refs[ref], "failed", trials_done(refs[ref]) or 0, str(exc).splitlines()[0]))
+        if caught.signum is not None and not cancelled:
+            cancelled = True
+            for ref in pending:  # queued ones are dropped; running ones get a KeyboardInterrupt (SIGINT's
+                ray.cancel(ref)  # handler in the training loop: a checkpoint at the trial boundary)
 
 
 def summarize_condition(run_dirs: list[Path], window: int) -> dict[str, Any]:
@@ -204,40 +351,165 @@ def plot_curves(groups: dict[str, list[Path]], path: Path, *, window: int = 50, 
     plt.close(fig)
 
 
-def fig7(base: dict[str, Any], out: Path, *, seeds: int, conditions: list[str], workers: int,
-         executor: str = "local", on_done: Callable[[str], None] | None = None,
-         first_seed: int = 0) -> dict[str, Any]:  # fmt: skip
-    """Run the conditions x seeds ``first_seed .. first_seed + seeds - 1``, write ``out/summary.json``
-    and ``out/fig7.png``."""
-    out.mkdir(parents=True, exist_ok=True)
-    plugins = get_plugins()
-    jobs, groups = [], {}
-    for cond in conditions:
-        if cond not in FIG7_CONDITIONS:
-            raise ValueError(f"unknown condition '{cond}'; known: {', '.join(FIG7_CONDITIONS)}")
-        for seed in range(first_seed, first_seed + seeds):
-            data = condition_config(base, cond, seed, out)
-            validate_config(data, plugins.registry, source=f"condition {cond}")
-            run_dir = out / cond / f"seed{seed}"
-            if (run_dir / "metrics.jsonl").exists():
-                import shutil
+def _comparable(data: dict[str, Any]) -> dict[str, Any]:
+    """A run config as the runs see it, for comparing (where the run folders go aside)."""
+    return {k: v for k, v in data.items() if k != "output_dir"}
 
-                shutil.rmtree(run_dir)
-            jobs.append((data, str(run_dir)))
-            groups.setdefault(cond, []).append(run_dir)
-    run_jobs(jobs, workers=workers, executor=executor, on_done=on_done)
+
+def _differences(a: Any, b: Any, path: str = "") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b), key=str):
+            out += _differences(a.get(k, "(absent)"), b.get(k, "(absent)"), f"{path}.{k}" if path else str(k))
+        return out
+    return [] if a == b else [f"{path or '(top level)'}: {a!r} -> {b!r}"]
+
+
+def _resolved(data: dict[str, Any], plugins: Any, source: str) -> dict[str, Any]:
+    return _comparable(validate_config(data, plugins.registry, source=source).model_dump(mode="json"))
+
+
+def _set_aside(run_dir: Path) -> Path:
+    n, target = 1, run_dir.with_name(run_dir.name + ".replaced")
+    while target.exists():
+        n += 1
+        target = run_dir.with_name(f"{run_dir.name}.replaced-{n}")
+    os.replace(run_dir, target)
+    return target
+
+
+def _seed_of(path: Path) -> int | None:
+    m = re.fullmatch(r"seed(\d+)", path.name)
+    return int(m.group(1)) if m else None
+
+
+def _run_config(run_dir: Path, plugins: Any) -> dict[str, Any] | None:
+    """A run folder's config.yaml, resolved for comparing; None if it is missing or invalid."""
+    try:
+        data, _ = read_yaml(run_dir / CONFIG)
+        return _resolved(data, plugins, str(run_dir / CONFIG))
+    except ConfigError:
+        return None
+
+
+def finished_runs(out: Path, base: dict[str, Any], order: list[str]) -> dict[str, list[Path]]:
+    """Every finished run of ``base``'s conditions under ``out`` (``out/<condition>/seed<N>`` run with
+    that condition's config, whose checkpoint covers its whole schedule), by condition: ``order``'s
+    first, then the others by name; runs by seed."""
+    plugins = get_plugins()
+    found: dict[str, list[Path]] = {}
+    conds = [c for c in order if (out / c).is_dir()]
+    conds += sorted(p.name for p in out.iterdir() if p.is_dir() and p.name in FIG7_CONDITIONS and p.name not in conds)
+    for cond in conds:
+        runs = []
+        for run in sorted((p for p in (out / cond).iterdir() if _seed_of(p) is not None), key=_seed_of):
+            expected = condition_config(base, cond, _seed_of(run), out)
+            if trials_done(run) == n_trials(expected) and _run_config(run, plugins) == _resolved(expected, plugins, cond):
+                runs.append(run)
+        if runs:
+            found[cond] = runs
+    return found
+
+
+def write_summary(out: Path, base: dict[str, Any], order: list[str]) -> dict[str, Any]:
+    """``out/summary.json`` and ``out/fig7.png`` from every finished run in ``out``."""
+    groups = finished_runs(out, base, order)
+    seeds = {c: [_seed_of(r) for r in runs] for c, runs in groups.items()}
+    lists = list(seeds.values())
+    uniform = bool(lists) and all(s == lists[0] for s in lists) and lists[0] == list(range(lists[0][0], lists[0][0] + len(lists[0])))
     window = int(base.get("agent", {}).get("gate", {}).get("window", 10))
     summary = {
-        "seeds": seeds,
-        "first_seed": first_seed,
+        "seeds": len(lists[0]) if uniform else seeds,  # per condition when they differ
+        "first_seed": lists[0][0] if uniform else min((s for ss in lists for s in ss), default=None),
         "base_config": base,
         "conditions": {c: summarize_condition(d, window) for c, d in groups.items()},
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    paper = [c for c in PAPER_CONDITIONS if c in groups]
-    others = [c for c in groups if c not in paper]
-    reference = [c for c in ("multi_sched", "oracle_sched") if c in paper] if others else []
-    side = [reference + others[i : i + PANEL_SIZE] for i in range(0, len(others), PANEL_SIZE)]
-    plot_curves(groups, out / "fig7.png", title="Success rate during learning (cf. paper Fig. 7)",
-                panels=[paper, *side] if paper and others else None)  # fmt: skip
+    with atomic_write(out / "summary.json") as fh:
+        fh.write(json.dumps(summary, indent=2).encode("utf-8"))
+    if groups:
+        paper = [c for c in PAPER_CONDITIONS if c in groups]
+        others = [c for c in groups if c not in paper]
+        reference = [c for c in ("multi_sched", "oracle_sched") if c in paper] if others else []
+        side = [reference + others[i : i + PANEL_SIZE] for i in range(0, len(others), PANEL_SIZE)]
+        plot_curves(groups, out / "fig7.png", title="Success rate during learning (cf. paper Fig. 7)",
+                    panels=[paper, *side] if paper and others else None)  # fmt: skip
     return summary
+
+
+def fig7(base: dict[str, Any], out: Path, *, seeds: int, conditions: list[str], workers: int,
+         executor: str = "local", on_done: Callable[[JobResult], None] | None = None,
+         first_seed: int = 0, force: bool = False) -> ExperimentResult:  # fmt: skip
+    """Run the conditions x seeds ``first_seed .. first_seed + seeds - 1`` into ``out``, write
+    ``out/summary.json`` and ``out/fig7.png`` from every finished run there.
+
+    Never destructive: a finished run is kept and skipped, an unfinished one resumed from its
+    checkpoint. ``out/experiment.json`` records the resolved base config; a different one (or a
+    run whose config differs from its condition's) is refused unless ``force``, which sets the
+    differing runs aside (``seedN.replaced``) and starts them again. SIGINT or SIGTERM: see
+    :func:`run_jobs`; the result's ``signum`` says it came."""
+    if seeds < 1:
+        raise ValueError(f"seeds: {seeds}; at least 1")
+    unknown = [c for c in conditions if c not in FIG7_CONDITIONS]
+    if unknown:
+        known = list(FIG7_CONDITIONS)
+        raise ValueError(f"unknown condition '{unknown[0]}'; known: {', '.join(known)}." + did_you_mean(unknown[0], known))
+    if not conditions:
+        raise ValueError("no condition given")
+    plugins = get_plugins()
+    resolved_base = _resolved(base, plugins, "the base config")
+    planned = []
+    for cond in conditions:
+        for seed in range(first_seed, first_seed + seeds):
+            data = condition_config(base, cond, seed, out)
+            planned.append((cond, seed, data, _resolved(data, plugins, f"condition {cond}")))
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(errno.EEXIST, "exists and is not a folder", str(out))
+    spec_path = out / SPEC
+    spec = None
+    if spec_path.exists():
+        try:
+            spec = json.loads(spec_path.read_text(encoding="utf-8"))
+            spec["base_config"], spec["conditions"]  # noqa: B018  (both must be there)
+        except (ValueError, KeyError, TypeError) as exc:
+            raise ConfigError(f"{spec_path}: damaged ({exc}); move it away to start the experiment's record again") from None
+        if spec["base_config"] != resolved_base and not force:
+            diff = _differences(spec["base_config"], resolved_base)
+            raise ConfigError(f"{out} holds an experiment with another base config ({'; '.join(diff[:5])}"
+                              f"{'; ...' if len(diff) > 5 else ''}): use another --out, or --force to set its "
+                              "differing runs aside and run them again")  # fmt: skip
+    jobs: list[tuple[dict[str, Any], str]] = []
+    skipped: list[JobResult] = []
+    checks = []
+    for cond, seed, data, resolved in planned:
+        run_dir = out / cond / f"seed{seed}"
+        if (run_dir / CONFIG).exists():
+            existing = _run_config(run_dir, plugins)
+            if existing != resolved:
+                checks.append((run_dir, existing, resolved))
+        jobs.append((data, str(run_dir)))
+    if checks and not force:
+        run_dir, existing, resolved = checks[0]
+        why = "; ".join(_differences(existing, resolved)[:5]) if existing is not None else "its config.yaml is not valid"
+        raise ConfigError(f"{run_dir} was run with another config ({why}); {len(checks)} run(s) differ: use another "
+                          "--out, or --force to set them aside and run them again")  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    for run_dir, _, _ in checks:  # --force: set aside (never deleted), then run afresh
+        print(f"modlearn: {run_dir} was run with another config: moved to {_set_aside(run_dir)}", file=sys.stderr)
+    todo = []
+    for data, run_dir in jobs:
+        done = trials_done(run_dir)
+        if done is not None and done == n_trials(data):
+            skipped.append(JobResult(run_dir, "finished", done))
+        else:
+            todo.append((data, run_dir))
+    previous = list(spec["conditions"]) if spec and spec["base_config"] == resolved_base else []
+    record = {"format": SPEC_FORMAT, "version": SPEC_VERSION, "base_config": resolved_base,
+              "conditions": previous + [c for c in conditions if c not in previous]}  # fmt: skip
+    with atomic_write(spec_path) as fh:
+        fh.write(json.dumps(record, indent=2).encode("utf-8"))
+    for res in skipped:
+        if on_done:
+            on_done(res)
+    results, signum = run_jobs(todo, workers=workers, executor=executor, on_done=on_done)
+    summary = write_summary(out, base, record["conditions"])
+    return ExperimentResult(summary, skipped + results, signum)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import Annotated
@@ -10,35 +11,47 @@ import typer
 
 
 def _drive_config(config: Path | None, interface: str | None, channel: str | None, profile: str | None):  # noqa: ANN202
-    """The drive section of a deploy YAML (or defaults), with command-line overrides."""
-    from modlearn.config import ConfigError, read_yaml
+    """The drive section of a deploy YAML (or defaults), with command-line overrides; a bad value is
+    a :class:`modlearn.config.ConfigError` (the command line's error handler prints it, exit 2)."""
+    from modlearn.config import ConfigError, read_yaml, validate_model
 
     from modlearn_hw_can.config import CanDriveConfig
 
     data: dict = {}
     if config is not None:
-        try:
-            doc, _ = read_yaml(config)
-        except ConfigError as exc:
-            print(exc)
-            raise typer.Exit(2) from None
-        data = dict((doc or {}).get("drive", {}) if isinstance(doc, dict) else {})
-        data.pop("kind", None)
+        doc, _ = read_yaml(config)
+        drive = doc.get("drive") if isinstance(doc, dict) else None
+        if not isinstance(drive, dict):
+            raise ConfigError(f"{config}: no 'drive' mapping (a deploy config has one)")
+        data = dict(drive)
+        if data.pop("kind", "can") != "can":
+            raise ConfigError(f"{config}: the drive is not a CAN drive (kind '{drive['kind']}')")
+    given = [f"--{key} {value}" for key, value in (("interface", interface), ("channel", channel), ("profile", profile))
+             if value is not None]  # fmt: skip
     for key, value in (("interface", interface), ("channel", channel), ("profile", profile)):
         if value is not None:
             data[key] = value
+    source = " with ".join(filter(None, [f"{config}: drive" if config else "drive", " ".join(given)]))
+    return validate_model(CanDriveConfig, data, source=source)
+
+
+def _open(cfg, what: str, opener):  # noqa: ANN001, ANN202
+    """``opener()``, or exit 1 with a message naming the bus when the device is not there."""
+    import can
+
     try:
-        return CanDriveConfig.model_validate(data)
-    except Exception as exc:
-        print(f"{config or 'drive'}: invalid drive config: {exc}")
-        raise typer.Exit(2) from None
+        return opener()
+    except (OSError, can.CanError) as exc:
+        print(f"error: cannot open the CAN bus {cfg.interface}:{cfg.channel} for {what}: {exc} "
+              f"(is the interface up? for a dry run use --interface virtual)", file=sys.stderr)  # fmt: skip
+        raise typer.Exit(1) from None
 
 
 ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c", help="a deploy YAML; its 'drive' section is used")]
 IfaceOpt = Annotated[str | None, typer.Option("--interface", help="python-can interface (socketcan, virtual, ...)")]
 ChanOpt = Annotated[str | None, typer.Option("--channel", help="bus channel, e.g. vcan0")]
 ProfOpt = Annotated[str | None, typer.Option("--profile", help="generic or odrive")]
-DurOpt = Annotated[float | None, typer.Option("--duration", help="stop after this many seconds")]
+DurOpt = Annotated[float | None, typer.Option("--duration", min=0.0, help="stop after this many seconds")]
 
 
 def make_app() -> typer.Typer:
@@ -55,7 +68,7 @@ def make_app() -> typer.Typer:
         cfg = _drive_config(config, interface, channel, profile)
         codecs = [make_codec(cfg), make_codec(cfg.model_copy(update={"profile": "odrive" if cfg.profile == "generic" else "generic"}))]
         end = time.monotonic() + duration if duration else None
-        bus = open_bus(cfg)
+        bus = _open(cfg, "monitor", lambda: open_bus(cfg))
         try:
             while end is None or time.monotonic() < end:
                 msg = bus.recv(timeout=0.2)
@@ -64,7 +77,7 @@ def make_app() -> typer.Typer:
         except KeyboardInterrupt:
             pass
         except can.CanError as exc:
-            print(f"bus error: {exc}")
+            print(f"error: bus error on {cfg.interface}:{cfg.channel}: {exc}", file=sys.stderr)
             raise typer.Exit(1) from None
         finally:
             bus.shutdown()
@@ -78,7 +91,7 @@ def make_app() -> typer.Typer:
 
         cfg = _drive_config(config, interface, channel, profile)
         emu = MotorControllerEmulator(cfg)
-        emu.start()
+        _open(cfg, "the emulator", emu.start)
         print(f"emulating {cfg.profile} controller(s) for {len(cfg.kinematics.wheel_angles_deg)} wheels on "
               f"{cfg.interface}:{cfg.channel}; Ctrl-C to stop", flush=True)  # fmt: skip
         end = time.monotonic() + duration if duration else None

@@ -2,10 +2,38 @@
 
 from __future__ import annotations
 
+from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
 import typer
+
+
+class Side(str, Enum):
+    left = "left"
+    right = "right"
+
+
+#: the files ``record`` writes (imageio: a gif by pillow, an mp4 by ffmpeg)
+VIDEO_SUFFIXES = (".gif", ".mp4")
+
+
+def _opponent(name: str) -> str:
+    """``name`` if it is an opponent policy of the task, else a usage error listing them."""
+    from modlearn.registry import did_you_mean
+
+    from modlearn_sim_pymunk.env import registered_policies
+
+    names = list(registered_policies())
+    if name not in names:
+        raise typer.BadParameter(f"no opponent policy '{name}'; the task has: {', '.join(names)}." + did_you_mean(name, names))
+    return name
+
+
+def _video(path: Path) -> Path:
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise typer.BadParameter(f"'{path}': write a {' or '.join(VIDEO_SUFFIXES)} file")
+    return path
 
 
 def make_app() -> typer.Typer:
@@ -15,9 +43,9 @@ def make_app() -> typer.Typer:
     @app.command()
     def render(
         out: Annotated[Path, typer.Option(help="PNG file to write")] = Path("passing.png"),
-        opponent: Annotated[str, typer.Option(help="opponent policy")] = "block_left",
-        seed: Annotated[int, typer.Option()] = 0,
-        frames: Annotated[int, typer.Option(help="camera frames to play (scripted pass to the free side) first")] = 0,
+        opponent: Annotated[str, typer.Option(help="opponent policy", callback=_opponent)] = "block_left",
+        seed: Annotated[int, typer.Option(min=0)] = 0,
+        frames: Annotated[int, typer.Option(min=0, help="camera frames to play (scripted pass to the free side) first")] = 0,
     ) -> None:
         """Write a PNG of the top view and the passer's omni-camera image."""
         from modlearn_sim_pymunk.env import PassingEnv
@@ -35,10 +63,12 @@ def make_app() -> typer.Typer:
 
     @app.command()
     def record(
-        out: Annotated[Path, typer.Option(help=".gif or .mp4 file to write")] = Path("passing.gif"),
-        opponent: Annotated[str, typer.Option(help="opponent policy")] = "block_left",
-        side: Annotated[str, typer.Option(help="teammate the scripted passer aims at (default: the free side)")] = "",
-        seed: Annotated[int, typer.Option()] = 0,
+        out: Annotated[Path, typer.Option(help=".gif or .mp4 file to write", callback=_video)] = Path("passing.gif"),
+        opponent: Annotated[str, typer.Option(help="opponent policy", callback=_opponent)] = "block_left",
+        side: Annotated[
+            Side | None, typer.Option(help="teammate the scripted passer aims at (default: the free side)")
+        ] = None,
+        seed: Annotated[int, typer.Option(min=0)] = 0,
     ) -> None:
         """Record one trial of the scripted passer as a gif or mp4."""
         from modlearn_sim_pymunk.env import PassingEnv
@@ -46,7 +76,7 @@ def make_app() -> typer.Typer:
         from modlearn_sim_pymunk.scripted import ScriptedPasser
 
         env = PassingEnv(hold_action=False)
-        passer = ScriptedPasser(side or ("right" if opponent == "block_left" else "left"))
+        passer = ScriptedPasser(side.value if side else ("right" if opponent == "block_left" else "left"))
         path, outcome = record_trial(env, passer.act, out, seed=seed, opponent_policy=opponent)
         typer.echo(f"{path}: {outcome.name}")
 
