@@ -264,6 +264,10 @@ class FrameReader:
                 out.append(Bad(key, used))
                 pos += 1  # rescan from the byte after this frame's start marker
                 continue
+            if m.get_type().startswith("UNKNOWN_"):  # an unknown id: no CRC_EXTRA, so its CRC was never checked
+                out.append(Bad("unknown_message", used))
+                pos += 1  # rescan: it may be garbage in front of a good frame
+                continue
             out.append(m)
             pos += max(used, 1)
         self.buf = bytearray() if self.datagrams else bytearray(buf[pos:])
