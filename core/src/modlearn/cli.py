@@ -200,9 +200,18 @@ def config_schema_command(kind: KindOption = None) -> None:
 
 
 def _add_plugin_commands() -> None:
+    """Each plugin adds its commands; one that raises is reported and marked failed (unregistered:
+    its run hooks do not run either)."""
     plugins = get_plugins()
-    for name, error in plugins.call_each("modlearn_register_commands", app=app):
-        err.print(f"plugin '{name}' failed to add its commands: {error}", markup=False)
+    for impl in plugins.pm.hook.modlearn_register_commands.get_hookimpls():
+        before = list(app.registered_commands), list(app.registered_groups)
+        try:
+            impl.function(app=app)
+        except Exception as exc:  # a broken plugin must not take the others down
+            app.registered_commands[:], app.registered_groups[:] = before  # none of its commands stays
+            error = f"{type(exc).__name__}: {exc}"
+            err.print(f"plugin '{impl.plugin_name}' failed to add its commands: {error}", markup=False, soft_wrap=True)
+            plugins.fail(impl.plugin_name, f"modlearn_register_commands raised {error}")
 
 
 _commands_added = False

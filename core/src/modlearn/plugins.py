@@ -12,7 +12,7 @@ from typing import Any
 import pluggy
 
 from modlearn import hookspecs
-from modlearn.registry import Registry
+from modlearn.registry import Registry, did_you_mean
 
 ENTRY_POINT_GROUP = "modlearn"
 DISABLE_ENV = "MODLEARN_DISABLE_PLUGINS"
@@ -52,6 +52,17 @@ class Plugins:
     def hook(self) -> Any:
         return self.pm.hook
 
+    def fail(self, name: str, error: str) -> None:
+        """Mark plugin ``name`` failed: unregistered from pluggy (none of its hooks runs again, neither
+        commands nor run hooks) and its components removed from the registry."""
+        pi = self.info.setdefault(name, PluginInfo(name, None, None))
+        if pi.status != "failed":
+            pi.status, pi.error = "failed", error
+        if self.pm.get_plugin(name) is not None:
+            self.pm.unregister(name=name)
+        self.registry.drop_plugin(name)
+        pi.components = []
+
     def call_each(self, hook_name: str, **kwargs: Any) -> list[tuple[str, str]]:
         """Call ``hook_name`` on each plugin separately; return ``[(plugin, error)]`` for those
         that raised (the others still run)."""
@@ -80,13 +91,47 @@ def _short_error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}{where}"
 
 
+def _hook_names() -> list[str]:
+    return sorted(n for n in vars(hookspecs) if n.startswith(f"{ENTRY_POINT_GROUP}_"))
+
+
+def _unknown_hooks(pm: pluggy.PluginManager) -> list[tuple[str, str]]:
+    """``(plugin, message)`` for each hook implementation no hookspec knows (a misspelt name):
+    pluggy's ``check_pending``, asked again after each plugin it names is set aside."""
+    found: list[tuple[str, str]] = []
+    while True:
+        try:
+            pm.check_pending()
+            return found
+        except pluggy.PluginValidationError as exc:
+            name = pm.get_name(exc.plugin) or repr(exc.plugin)
+            hooks = [h for h in vars(pm.hook) if not h.startswith("_") and not getattr(pm.hook, h).has_spec()
+                     and any(i.plugin_name == name for i in getattr(pm.hook, h).get_hookimpls())]  # fmt: skip
+            for hook in hooks or ["?"]:
+                found.append((name, f"unknown hook '{hook}' (no such hookspec; the hooks are {', '.join(_hook_names())})."
+                                    + did_you_mean(hook, _hook_names())))  # fmt: skip
+            pm.unregister(name=name)
+
+
+def _unmarked_hooks(plugin: object) -> list[str]:
+    """Hook functions of ``plugin`` without ``@modlearn.hookimpl``: pluggy never calls them."""
+    marker = f"{ENTRY_POINT_GROUP}_impl"
+    names = _hook_names()
+    return [n for n in dir(plugin) if n in names and callable(getattr(plugin, n, None))
+            and not hasattr(getattr(plugin, n), marker)]  # fmt: skip
+
+
 def load_plugins(extra: dict[str, ModuleType | object] | None = None, *, entry_points: bool = True) -> Plugins:
     """Load every plugin of the ``modlearn`` entry-point group (unless disabled by
     ``MODLEARN_DISABLE_PLUGINS``) plus ``extra`` (name -> plugin object), then let each register
-    its components. Import errors and hook errors are recorded per plugin, never raised."""
+    its components. Import errors, unknown hook names (pluggy's ``check_pending``) and hook errors
+    are recorded per plugin, never raised; a failed plugin is unregistered from pluggy."""
     pm = new_plugin_manager()
     info: dict[str, PluginInfo] = {}
+    registry = Registry()
+    plugins = Plugins(pm, registry, info)
     disabled = disabled_plugins()
+    candidates: list[tuple[str, Any]] = []
     if entry_points:
         for ep in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
             dist = ep.dist.metadata["Name"] if ep.dist is not None else None
@@ -97,29 +142,39 @@ def load_plugins(extra: dict[str, ModuleType | object] | None = None, *, entry_p
                 pi.status = "disabled"
                 continue
             try:
-                pm.register(ep.load(), name=ep.name)
+                candidates.append((ep.name, ep.load()))
             except Exception as exc:
                 pi.status, pi.error = "failed", f"import failed: {_short_error(exc)}"
     for name, obj in (extra or {}).items():
         info[name] = PluginInfo(name, None, None)
-        pm.register(obj, name=name)
+        candidates.append((name, obj))
+    for name, obj in candidates:
+        unmarked = _unmarked_hooks(obj)
+        if unmarked:
+            plugins.fail(name, f"{', '.join(unmarked)} not marked with @modlearn.hookimpl (pluggy would never call it)")
+            continue
+        try:
+            pm.register(obj, name=name)
+        except Exception as exc:  # a hook with arguments its hookspec does not have
+            plugins.fail(name, f"invalid hook: {exc}")
+    for name, error in _unknown_hooks(pm):
+        plugins.fail(name, error)
 
-    registry = Registry()
+    failed: list[tuple[str, str]] = []
     for impl in pm.hook.modlearn_register_components.get_hookimpls():
         registry.current_plugin = impl.plugin_name
         try:
             impl.function(registry=registry)
         except Exception as exc:
-            pi = info[impl.plugin_name]
-            pi.status, pi.error = "failed", f"modlearn_register_components raised {_short_error(exc)}"
-            for kinds in registry.entries.values():  # drop what the failed plugin half-registered
-                for kind in [k for k, e in kinds.items() if e.plugin == impl.plugin_name]:
-                    del kinds[kind]
+            failed.append((impl.plugin_name, f"modlearn_register_components raised {_short_error(exc)}"))
+            registry.drop_plugin(impl.plugin_name)  # what the failed plugin half-registered
     registry.current_plugin = "<direct>"
+    for name, error in failed:
+        plugins.fail(name, error)
     for plugin, comps in registry.by_plugin().items():
         if plugin in info:
             info[plugin].components = comps
-    return Plugins(pm, registry, info)
+    return plugins
 
 
 _loaded: Plugins | None = None

@@ -73,6 +73,12 @@ class Registry:
             )
         kinds[entry.kind] = entry
 
+    def drop_plugin(self, plugin: str) -> None:
+        """Remove everything ``plugin`` registered (a plugin that failed)."""
+        for kinds in self.entries.values():
+            for kind in [k for k, e in kinds.items() if e.plugin == plugin]:
+                del kinds[kind]
+
     def kinds(self, slot: str) -> list[str]:
         return sorted(self.entries.get(slot, {}))
 
