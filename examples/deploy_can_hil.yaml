@@ -29,7 +29,8 @@ drive:
   limits: {max_speed: 1.2, max_omega: 3.0, max_accel: 3.0, max_angular_accel: 12.0, max_motor_speed: 60.0}
   kicker: {message: kick, pulse_ms: 20}
   watchdog_s: 0.1
-  heartbeat_timeout_s: 0.5
+  heartbeat_timeout_s: 0.5  # a node silent this long: wheels stopped, disarmed, DEAD (also while the loop hangs)
+  estop_timeout_s: 0.5      # the e-stop is re-sent until every node confirms it; unconfirmed this long: DEAD
 perception:
   kind: sim            # or sim_camera: the rendered omni image through the colour-blob detector
   opponent_policy: block_right

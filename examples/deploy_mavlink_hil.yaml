@@ -33,6 +33,7 @@ drive:
   heartbeat_timeout_s: 1.0
   watchdog_s: 0.2
   on_heartbeat_loss: hold_disarm
+  estop_timeout_s: 2.5     # the forced disarm is re-sent until a HEARTBEAT shows it; unconfirmed this long: DEAD
   # the fake vehicle of --emulate: follows the setpoint quickly, reports at 100 Hz
   emulator: {heartbeat_period_s: 0.2, telemetry_period_s: 0.01, max_accel: 50.0, max_angular_accel: 200.0}
 perception:
