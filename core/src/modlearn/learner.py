@@ -386,9 +386,11 @@ class ModularAgent:
             gate.add_module()
         try:
             gate.load_state_dict(gate_state)
-        except (ValueError, KeyError, TypeError, IndexError) as exc:
-            msg = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
-            raise bad(f"gate.{msg.split(':', 1)[0]}" if ":" in msg else "gate", msg.split(":", 1)[-1].strip()) from None
+        except ValueError as exc:  # the built-in gates' messages start with the field
+            field_, _, problem = str(exc).partition(": ")
+            raise (bad(f"gate.{field_}", problem) if problem else bad("gate", str(exc))) from None
+        except (KeyError, TypeError, IndexError) as exc:  # a plugin gate's load_state_dict that does not check
+            raise bad("gate", f"the gate cannot restore this state ({type(exc).__name__}: {exc})") from None
         selected = gate.current()
         if not 0 <= selected < n:
             raise bad("gate.selected", f"{selected} is not a module index (n_modules {n})")
