@@ -7,7 +7,7 @@ kick or leaves the field (out of bounds), stops after a kick (stopped), or after
 camera frames (timeout, a truncation).
 
 Reward of a ``step``: ``reward_success`` (+1) when it ends in a success, ``reward_failure`` (0)
-when it ends in any other terminal outcome, nothing extra on timeout, minus ``step_cost`` (0) per
+when it ends in any other terminal outcome, nothing extra on timeout, minus ``step_cost`` (0.002) per
 camera frame the step covered.
 
 The pymunk module is imported when the first environment is built, not when this module is.
