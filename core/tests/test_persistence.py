@@ -57,8 +57,10 @@ def assert_same_predictor(p, q, pool, acts, rng) -> None:
     for i in range(len(s)):  # the learner asks one transition at a time (the size-1 fast paths) ...
         one = (s[i : i + 1], a[i : i + 1], s2[i : i + 1])
         assert p.prob(*one).tolist() == q.prob(*one).tolist()
-        assert p.transition_prob(*one, t[i : i + 1], r[i : i + 1]).tolist() == q.transition_prob(*one, t[i : i + 1], r[i : i + 1]).tolist()
-        assert p.transition_prob(one[0], one[1], one[0], np.array([False])).tolist() == q.transition_prob(one[0], one[1], one[0], np.array([False])).tolist()
+        scored = (*one, t[i : i + 1], r[i : i + 1])  # with the reward, as the gate sees it
+        assert p.transition_prob(*scored).tolist() == q.transition_prob(*scored).tolist()
+        stay = (one[0], one[1], one[0], np.array([False]))  # the learner's P(the state stays the same)
+        assert p.transition_prob(*stay).tolist() == q.transition_prob(*stay).tolist()
         assert p.visits(*one[:2]).tolist() == q.visits(*one[:2]).tolist()
         assert p.novelty(*one[:2]).tolist() == q.novelty(*one[:2]).tolist()
     # ... and batches take the vector paths
