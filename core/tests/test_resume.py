@@ -147,3 +147,20 @@ def test_training_interrupted_in_process(tmp_path, tmp_path_factory, monkeypatch
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handlers are given back
     train(cfg, run_dir=tmp_path / "run", resume=True)
     assert strip(read_metrics(tmp_path / "run")) == strip(full_run(tmp_path_factory, "paper"))
+
+
+def test_a_second_signal_stops_at_once_and_the_last_checkpoint_stands(tmp_path, tmp_path_factory):
+    cfg = validate_config(short_config("paper"), get_plugins().registry)
+
+    def on_trial(rec, recent):
+        if rec["trial"] == 10:  # checkpoints every 7 trials: the last one covers 7
+            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    with pytest.raises(TrainingInterrupted) as exc:
+        train(cfg, run_dir=tmp_path / "run", on_trial=on_trial)
+    assert exc.value.at_once and exc.value.trials_done == 7 and exc.value.exit_code == 143
+    assert "second SIGTERM" in exc.value.message and "after trial 7 stands" in exc.value.message
+    assert len(read_metrics(tmp_path / "run")) == 11  # the metrics went further than the checkpoint
+    train(cfg, run_dir=tmp_path / "run", resume=True)
+    assert strip(read_metrics(tmp_path / "run")) == strip(full_run(tmp_path_factory, "paper"))
