@@ -214,3 +214,55 @@ def test_the_reported_failures_are_messages(places, tmp_path, monkeypatch, label
     monkeypatch.chdir(tmp_path)
     code, out, err = invoke(make(places))
     assert_clean(label, code, out, err)
+
+
+def test_the_error_handler_turns_exceptions_into_one_message(capfd, monkeypatch):
+    """The root group's handler, on a command app of its own: input errors exit 2, OS errors exit 1
+    naming the path, anything else one line saying it is a bug (MODLEARN_TRACEBACK=1 shows it)."""
+    from modlearn.cli import _Group, _refuse_non_finite
+    from modlearn.config import ConfigError
+    from pydantic import BaseModel, Field
+
+    class M(BaseModel):
+        n: int = Field(ge=0)
+
+    raises = {
+        "config": ConfigError("c.yaml: invalid config (1 problem)\n  line 2, seed: wrong"),
+        "value": ValueError("the run has no checkpoint"),
+        "pydantic": None,
+        "full": OSError(28, "No space left on device", "/runs/r/metrics.jsonl"),
+        "denied": PermissionError(13, "Permission denied", "/runs/r"),
+        "bug": ZeroDivisionError("division by zero"),
+    }
+    demo = typer.Typer(cls=_Group)
+    for name, exc in raises.items():
+
+        def command(exc=exc) -> None:
+            if exc is None:
+                M(n=-1)
+            raise exc
+
+        demo.command(name)(command)
+
+    @demo.command("rate")
+    def rate(hz: float = 1.0) -> None:
+        print(hz)
+
+    expected = {"config": (2, "line 2, seed: wrong"), "value": (2, "error: the run has no checkpoint"),
+                "pydantic": (2, "n: Input should be greater than or equal to 0 (got -1)"),
+                "full": (1, "error: No space left on device: /runs/r/metrics.jsonl"),
+                "denied": (1, "error: Permission denied: /runs/r"), "bug": (1, "internal error: ZeroDivisionError")}  # fmt: skip
+    command = _refuse_non_finite(typer.main.get_command(demo))
+    for name, (code, text) in expected.items():
+        with pytest.raises(SystemExit) as info:
+            command.main(args=[name], prog_name="demo")
+        out, err = capfd.readouterr()
+        assert info.value.code == code, (name, err)
+        assert text in err and "Traceback" not in out + err, (name, err)
+        assert len(err.strip().splitlines()) <= 2, (name, err)  # one message
+    with pytest.raises(SystemExit) as info:
+        command.main(args=["rate", "--hz", "nan"], prog_name="demo")
+    assert info.value.code == 2 and "not a finite number" in capfd.readouterr().err
+    monkeypatch.setenv("MODLEARN_TRACEBACK", "1")
+    with pytest.raises(ZeroDivisionError):
+        command.main(args=["bug"], prog_name="demo")

@@ -195,11 +195,15 @@ def fig7_command(
         os.environ["RAY_ADDRESS"] = ray_address
     names = [c.strip() for c in conditions.split(",") if c.strip()]
     total = len(names) * seeds
-    with Progress(TextColumn("fig7"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=out) as prog:
-        task = prog.add_task("runs", total=total)
+    prog = Progress(TextColumn("fig7"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=out)
+    task = prog.add_task("runs", total=total)
+    try:
         result = fig7(base, output, seeds=seeds, conditions=names, workers=workers, executor=executor,
                       on_done=lambda res: prog.advance(task) if res.status == "finished" else None,
-                      first_seed=first_seed, force=force)  # fmt: skip
+                      first_seed=first_seed, force=force, on_start=lambda _: prog.start())  # fmt: skip
+    finally:
+        if prog.live.is_started:
+            prog.stop()
     for name, c in result.summary["conditions"].items():
         stages = "  ".join(f"{s['success_mean']:.2f}" for s in c["stages"])
         out.print(f"{name:>20}: stage success {stages}  modules {c['final_modules']}  "

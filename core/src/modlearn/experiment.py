@@ -438,7 +438,8 @@ def write_summary(out: Path, base: dict[str, Any], order: list[str]) -> dict[str
 
 def fig7(base: dict[str, Any], out: Path, *, seeds: int, conditions: list[str], workers: int,
          executor: str = "local", on_done: Callable[[JobResult], None] | None = None,
-         first_seed: int = 0, force: bool = False) -> ExperimentResult:  # fmt: skip
+         first_seed: int = 0, force: bool = False,
+         on_start: Callable[[int], None] | None = None) -> ExperimentResult:  # fmt: skip
     """Run the conditions x seeds ``first_seed .. first_seed + seeds - 1`` into ``out``, write
     ``out/summary.json`` and ``out/fig7.png`` from every finished run there.
 
@@ -446,7 +447,8 @@ def fig7(base: dict[str, Any], out: Path, *, seeds: int, conditions: list[str], 
     checkpoint. ``out/experiment.json`` records the resolved base config; a different one (or a
     run whose config differs from its condition's) is refused unless ``force``, which sets the
     differing runs aside (``seedN.replaced``) and starts them again. SIGINT or SIGTERM: see
-    :func:`run_jobs`; the result's ``signum`` says it came."""
+    :func:`run_jobs`; the result's ``signum`` says it came. ``on_start(runs)`` is called once the
+    checks passed, before the first run (or skipped run) is reported to ``on_done``."""
     if seeds < 1:
         raise ValueError(f"seeds: {seeds}; at least 1")
     unknown = [c for c in conditions if c not in FIG7_CONDITIONS]
@@ -507,6 +509,8 @@ def fig7(base: dict[str, Any], out: Path, *, seeds: int, conditions: list[str], 
               "conditions": previous + [c for c in conditions if c not in previous]}  # fmt: skip
     with atomic_write(spec_path) as fh:
         fh.write(json.dumps(record, indent=2).encode("utf-8"))
+    if on_start:
+        on_start(len(planned))
     for res in skipped:
         if on_done:
             on_done(res)
