@@ -187,6 +187,11 @@ REFUSED = {
     "metrics_torn_inside": (edit_metrics(lambda ls: ls[:39] + [ls[39][:20]]), ["metrics.jsonl", "torn"]),
     "metrics_deleted": (delete("metrics.jsonl"), ["metrics.jsonl", "0 complete lines"]),
     "config_deleted": (delete("config.yaml"), ["config.yaml"]),
+    "config_truncated": (truncate("config.yaml", 0.3), ["config.yaml"]),
+    "checkpoint_a_file": (lambda run: (delete("checkpoint")(run), (run / "checkpoint").write_text("x")),
+                          ["checkpoint", "not a folder"]),  # fmt: skip
+    "agent_a_folder": (lambda run: (delete("checkpoint/agent.json")(run), (run / "checkpoint" / "agent.json").mkdir()),
+                       ["agent.json", "cannot read"]),  # fmt: skip
     "older_checkpoint": (lambda run: (run / "checkpoint" / "progress.json").write_text(json.dumps({"trials_done": AT})),
                          ["progress.json", "version 1", "older modlearn"]),  # fmt: skip
     "older_predictor": (lambda run: (run / "checkpoint" / "module0.predictor").write_bytes(b"MLCOUNTS" + bytes(40)),
@@ -235,6 +240,11 @@ def later_trials(reference: list[dict]) -> Callable[[Path], None]:
     return apply
 
 
+def garbage_after(run: Path) -> None:
+    with open(run / "metrics.jsonl", "ab") as fh:
+        fh.write(b"\xff\xfe not a trial\n")
+
+
 def between_renames(run: Path) -> None:
     (run / "checkpoint").rename(run / "checkpoint.old")  # a crash between write_checkpoint's renames
 
@@ -244,13 +254,14 @@ def stale_tmp(run: Path) -> None:
     (run / "checkpoint.tmp" / "agent.json").write_text("{")
 
 
-@pytest.mark.parametrize("name", ["untouched", "torn_tail", "later_trials", "between_renames", "stale_tmp"])
+@pytest.mark.parametrize("name", ["untouched", "torn_tail", "later_trials", "garbage_after", "between_renames",
+                                  "stale_tmp"])  # fmt: skip
 def test_a_repairable_run_resumes_exactly(runs, tmp_path, name):
     root, reference = runs
     run = tmp_path / "run"
     shutil.copytree(root / "base", run)
     fault = {"untouched": lambda r: None, "torn_tail": torn_tail, "later_trials": later_trials(reference),
-             "between_renames": between_renames, "stale_tmp": stale_tmp}[name]  # fmt: skip
+             "garbage_after": garbage_after, "between_renames": between_renames, "stale_tmp": stale_tmp}[name]  # fmt: skip
     fault(run)
     res = cli("train", "--resume", str(run), "--quiet", "--max-trials", str(MORE))
     assert res.exit_code == 0, res.output
@@ -258,7 +269,7 @@ def test_a_repairable_run_resumes_exactly(runs, tmp_path, name):
     if name in ("torn_tail", "later_trials"):
         assert "torn" in res.stderr
     if name == "later_trials":
-        assert "dropping 2 trial(s)" in res.stderr
+        assert "dropping 2 line(s)" in res.stderr
     assert not (run / "checkpoint.tmp").exists() and (run / "checkpoint").is_dir()
 
 
@@ -319,7 +330,7 @@ def test_a_full_disk_while_checkpointing_keeps_the_previous_checkpoint(runs, tmp
     assert tree_digest(run / "checkpoint") == checkpoint and not (run / "checkpoint.tmp").exists()
     monkeypatch.undo()
     res = cli("train", "--resume", str(run), "--quiet", "--max-trials", str(MORE))
-    assert res.exit_code == 0 and "dropping 2 trial(s)" in res.stderr, res.output
+    assert res.exit_code == 0 and "dropping 2 line(s)" in res.stderr, res.output
     assert strip(read_metrics(run)) == reference
 
 

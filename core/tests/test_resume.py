@@ -83,7 +83,7 @@ def test_resumed_at_13_points_is_the_uninterrupted_run(tmp_path, tmp_path_factor
                 fh.write("".join(json.dumps(r) + "\n" for r in full[here : here + 2]) + '{"trial": ')
         train(cfg, run_dir=run_dir, resume=True, stop_after=there - here, notify=notes.append)
     assert strip(read_metrics(run_dir)) == strip(full)
-    assert any("torn" in n for n in notes) and any("dropping 2 trial" in n for n in notes)
+    assert any("torn" in n for n in notes) and any("dropping 2 line" in n for n in notes)
     # the paper's size: the counts model saw states whose keys overflow int32
     from modlearn.training import build, load_run_config, read_checkpoint
 

@@ -354,8 +354,8 @@ def check_resume(run_dir: Path, agent: ModularAgent, n_trials: int) -> ResumePoi
     folder = checkpoint_folder(run_dir)
     if folder is None:
         if lines:
-            raise CheckpointError(f"{run_dir / CHECKPOINT}: missing, but {mpath} holds {len(lines)} lines (every "
-                                  "run writes a checkpoint at its start: the folder was deleted)")  # fmt: skip
+            raise CheckpointError(f"{run_dir / CHECKPOINT}: missing or not a folder, but {mpath} holds {len(lines)} "
+                                  "lines (every run writes a checkpoint at its start: it was deleted)")  # fmt: skip
         return ResumePoint(0, [], [], [])
     done = read_checkpoint(run_dir, agent, n_trials=n_trials)
     progress = json.loads((folder / PROGRESS).read_text(encoding="utf-8"))
@@ -385,8 +385,8 @@ def check_resume(run_dir: Path, agent: ModularAgent, n_trials: int) -> ResumePoi
     if torn:
         notes.append(f"{mpath}: its last line is torn (a full disk or a crash while writing): removed")
     if complete > done:
-        notes.append(f"{mpath}: dropping {complete - done} trial(s) written after the checkpoint at trial {done}; "
-                     "they run again")  # fmt: skip
+        notes.append(f"{mpath}: dropping {complete - done} line(s) written after the checkpoint at trial {done}; "
+                     "those trials run again")  # fmt: skip
     return ResumePoint(done, kept, records, notes)
 
 
