@@ -143,12 +143,12 @@ _STOP: Any = None
 
 def _init_worker(stop: Any) -> None:
     """A local worker: its own process group (a Ctrl-C at the terminal reaches the experiment, which
-    tells the workers, once), signals ignored between runs (a run handles them while it trains)."""
+    tells the workers, once), SIGINT ignored between runs (a run handles SIGINT and SIGTERM while it
+    trains). SIGTERM keeps its default between runs: the pool ends a broken pool's workers with it."""
     global _STOP
     _STOP = stop
     os.setpgrp()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _job(data: dict[str, Any], run_dir: str) -> JobResult:
