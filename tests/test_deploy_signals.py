@@ -27,6 +27,29 @@ def deploy_cfg(tmp_path: Path, **extra) -> Path:
     return path
 
 
+def _wait_for_line(pipe, prefix: str, timeout_s: float) -> str | None:
+    """The first line of ``pipe`` that starts with ``prefix``; None at EOF or after ``timeout_s``
+    (a bound so that a broken deploy fails the test instead of hanging it)."""
+    import selectors
+    import time
+
+    sel = selectors.DefaultSelector()
+    sel.register(pipe, selectors.EVENT_READ)
+    end = time.monotonic() + timeout_s
+    try:
+        while time.monotonic() < end:
+            if not sel.select(timeout=max(0.0, end - time.monotonic())):
+                return None
+            line = pipe.readline()
+            if not line:
+                return None
+            if line.startswith(prefix):
+                return line
+        return None
+    finally:
+        sel.close()
+
+
 def test_sigterm_runs_the_stop_sequence_and_exits_143(trained_run, tmp_path):
     path = deploy_cfg(tmp_path, episodes=None, duration_s=None)
     modlearn = str(Path(sys.executable).with_name("modlearn"))  # the installed command
@@ -34,10 +57,8 @@ def test_sigterm_runs_the_stop_sequence_and_exits_143(trained_run, tmp_path):
                              "--emulate", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=tmp_path)  # fmt: skip
     try:
-        line = proc.stdout.readline()  # "running until ...", then the first status line (not a terminal)
-        while line and not line.startswith("rate "):
-            line = proc.stdout.readline()
-        assert line.startswith("rate "), proc.stderr.read()
+        seen = _wait_for_line(proc.stderr, "rate ", timeout_s=120)  # the first status line (a log: on stderr)
+        assert seen is not None, "no status line from deploy"
         proc.send_signal(signal.SIGTERM)
         out, errs = proc.communicate(timeout=60)
     finally:
@@ -49,7 +70,7 @@ def test_sigterm_runs_the_stop_sequence_and_exits_143(trained_run, tmp_path):
     assert "Traceback" not in errs
     summary = json.loads(out[out.index("{"):])
     assert summary["status"] == "terminated" and summary["signal"] == "SIGTERM" and summary["cycles"] > 0
-    # the stop sequence ran: the host watchdog never had to act, the controller was disarmed
+    # the stop sequence ran to its end: the run was summarised, its episode recorded as unfinished
     assert summary["drive"]["health"] in ("OK", "DEGRADED") and summary["episodes"][-1]["outcome"] == "unfinished"
     assert summary["kicks"] == sum(e["kicks"] for e in summary["episodes"])
 

@@ -396,8 +396,8 @@ def deploy_command(
         live: Any = _NoLive()
     elif out.is_terminal:  # one line, redrawn; it goes away when the run ends
         live = Live(Text("starting"), console=out, refresh_per_second=5, transient=True, redirect_stdout=False)
-    else:  # a log: whole lines, every few seconds
-        live = _LineStatus()
+    else:  # a log: whole lines, every few seconds (on stderr beside --json's stdout)
+        live = _LineStatus(err if as_json else out)
     with live:
         last = [-math.inf]
         every = 0.2 if out.is_terminal else 5.0
@@ -444,5 +444,8 @@ class _NoLive:
 class _LineStatus(_NoLive):
     """The status for output that is not a terminal: each update a line of its own."""
 
+    def __init__(self, console: Any) -> None:
+        self.console = console
+
     def update(self, text: Any) -> None:
-        out.print(str(text), markup=False, soft_wrap=True)
+        self.console.print(str(text), markup=False, soft_wrap=True)
