@@ -261,3 +261,12 @@ def test_estop_is_confirmed_by_the_disarm_and_resent_until_then_dead(sim_rover):
         assert d.estop_confirmed and not rover.armed
     finally:
         d.close()
+
+
+def test_no_heartbeat_at_activation_says_what_came_instead(sim_rover):
+    clock, rover, d = make(sim_rover, activate=False, target_system=7)  # the rover is system 1
+    try:
+        with pytest.raises(HardwareError, match=r"a HEARTBEAT from system 7 .*ignored meanwhile: \d+ other system"):
+            d.activate()
+    finally:
+        d.close()

@@ -597,8 +597,18 @@ class MavlinkDrive(SafeDrive):
         cfg = self.config
         self._rearm()
         start = self.clock()
-        self._wait_vehicle(lambda: self._hb_last is not None and self._hb_last >= start - cfg.heartbeat_timeout_s,
-                           f"a HEARTBEAT from system {cfg.target_system}", cfg.startup_timeout_s)  # fmt: skip
+        try:
+            self._wait_vehicle(lambda: self._hb_last is not None and self._hb_last >= start - cfg.heartbeat_timeout_s,
+                               f"a HEARTBEAT from system {cfg.target_system}", cfg.startup_timeout_s)  # fmt: skip
+        except HardwareError as exc:
+            with self._lock:
+                seen = {k: self.counters[k] for k in ("ignored_other_address", "ignored_other_system",
+                                                      "ignored_other_component", "ignored_non_autopilot_heartbeat")
+                        if self.counters[k]}  # fmt: skip
+            if seen:  # say what came instead
+                raise HardwareError(f"{exc}; ignored meanwhile: " + ", ".join(f"{n} {k[8:].replace('_', ' ')}"
+                                                                          for k, n in seen.items())) from None  # fmt: skip
+            raise
         found = self._custom_mode  # the mode the vehicle is left in if activation fails
         if cfg.telemetry_rate_hz > 0:
             us = 1e6 / cfg.telemetry_rate_hz
