@@ -410,3 +410,19 @@ def test_fuzzed_frames_under_every_id_never_raise_out_of_read(channel):
         assert st.health is not Health.OK  # garbage under our own ids: DEGRADED, or DEAD on a heartbeat out of closed loop
         if st.health is Health.DEAD:  # the wheels were stopped
             assert wait_for(lambda: max(abs(t) for t in emu.motor_targets) == 0.0, 0.5)
+
+
+def test_estop_is_resent_to_a_node_that_drops_it_then_dead(channel):
+    """Found item 3 with the real threads: one node ignores its Estop frames; the others stop
+    and confirm, the drive re-sends to that node alone and goes DEAD at estop_timeout_s."""
+    with rig(channel, "odrive", estop_repeats=1) as (drive, emu):
+        run(drive, 0.1, BodyVelocity(0.3, 0, 0))
+        emu.drop_estop.add(2)
+        drive.estop("test")
+        assert wait_for(lambda: emu.counters["estop_dropped"] >= 4, 1.0)  # re-sent, not once
+        st = drive.status()
+        assert st.estop and not drive.estop_confirmed and st.counters["estop_unconfirmed_nodes"] == 1
+        assert emu.axes[0].estop and emu.axes[1].estop and not emu.axes[2].estop
+        assert wait_for(lambda: drive.status().health is Health.DEAD, 1.0)
+        assert any("e-stop not confirmed by 2" in e for e in drive.status().errors)
+        assert wait_for(lambda: max(abs(t) for t in emu.motor_targets) == 0.0, 0.5)  # disarmed by the DEAD stop

@@ -6,8 +6,10 @@ Get_Encoder_Estimates per node) every ``feedback_period_s`` and heartbeats (gene
 ODrive Heartbeat per node) every ``heartbeat_period_s``, and enforces its own watchdog: no
 velocity command for ``watchdog_s`` stops the motors (generic: error bit, cleared by the next
 command; ODrive: axis error and IDLE, latched until Clear_Errors and a new closed-loop request).
-E-stop is latched (generic: until CLEAR_ERRORS; ODrive: axis IDLE with an error until
-Clear_Errors). Kicks (KICK or RELAY at the configured id) are counted with ``kicks``.
+E-stop is latched (generic: until CLEAR_ERRORS; ODrive: per axis, the node's axis IDLE with
+ESTOP_REQUESTED until Clear_Errors). Fault injection: ``silent`` (nodes without heartbeats),
+``drop_estop`` (ODrive nodes that ignore Estop), ``mute_feedback``. Kicks (KICK or RELAY at the
+configured id) are counted with ``kicks``.
 
 python-can's ``virtual`` bus connects buses in one process only; across processes use SocketCAN
 (``vcan0``) or real hardware (see the plugin README).
@@ -37,6 +39,7 @@ class Axis:
     speed: float = 0.0
     position: float = 0.0  # motor rad
     armed: bool = False
+    estop: bool = False  # ODrive: an Estop to this axis, latched until Clear_Errors
     error: int = 0
     last_cmd: float = field(default_factory=time.perf_counter)
 
@@ -59,6 +62,7 @@ class MotorControllerEmulator:
         self.watchdog_trips = 0
         self.counters: Counter[str] = Counter()
         self.silent: set[int] = set()  # nodes whose heartbeats are suppressed (fault injection)
+        self.drop_estop: set[int] = set()  # ODrive nodes that ignore Estop frames (fault injection)
         self.mute_feedback = False
         self.last_command_rx = 0.0  # perf_counter of the last velocity command received
         self._errors = 0
@@ -162,7 +166,8 @@ class MotorControllerEmulator:
                     else:
                         a.error |= AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
                         a.armed = False
-                target = a.target if a.armed and not self.estop else 0.0
+                stopped = self.estop if self.generic else a.estop
+                target = a.target if a.armed and not stopped else 0.0
                 e = target - a.speed
                 a.speed = target if abs(e) <= step else a.speed + math.copysign(step, e)
                 a.position += a.speed * dt
@@ -196,7 +201,7 @@ class MotorControllerEmulator:
             for node, a in zip(self.nodes, self.axes, strict=True):
                 if node in self.silent:
                     continue
-                state = p.AXIS_CLOSED_LOOP if a.armed and not self.estop else p.AXIS_IDLE
+                state = p.AXIS_CLOSED_LOOP if a.armed and not a.estop else p.AXIS_IDLE
                 out.append(self.codec.frame(node, "Heartbeat", {"Axis_Error": a.error, "Axis_State": state,
                                                                 "Procedure_Result": 0, "Trajectory_Done_Flag": 0}))  # fmt: skip
         self._send(out)
@@ -251,18 +256,19 @@ class MotorControllerEmulator:
     def _handle_odrive(self, f: p.Frame, now: float) -> None:
         a = self.axes[self.nodes.index(f.node)]
         s = f.signals
-        if f.name == "Estop":
-            self.estop = True
-            for ax in self.axes:
-                ax.target, ax.armed = 0.0, False
+        if f.name == "Estop":  # per axis, as ODrive: this node's axis to IDLE with ESTOP_REQUESTED
+            if f.node in self.drop_estop:
+                self.counters["estop_dropped"] += 1
+                return
+            a.target, a.armed, a.estop = 0.0, False, True
             a.error |= AXIS_ERROR_ESTOP_REQUESTED
+            self.estop = True
         elif f.name == "Clear_Errors":
-            a.error = 0
-            if all(ax.error == 0 for ax in self.axes):
-                self.estop = False
+            a.error, a.estop = 0, False
+            self.estop = any(ax.estop for ax in self.axes)
         elif f.name == "Set_Axis_State":
             want = int(s["Axis_Requested_State"])
-            if want == p.AXIS_CLOSED_LOOP and a.error == 0 and not self.estop:
+            if want == p.AXIS_CLOSED_LOOP and a.error == 0 and not a.estop:
                 a.armed, a.last_cmd = True, now
             elif want == p.AXIS_IDLE:
                 a.armed, a.target = False, 0.0
@@ -272,5 +278,5 @@ class MotorControllerEmulator:
             a.last_cmd = now
             if not math.isfinite(v):
                 v = 0.0
-            if a.armed and not self.estop:
+            if a.armed and not a.estop:
                 a.target = v
