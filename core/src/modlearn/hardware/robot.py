@@ -9,7 +9,17 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from modlearn.hardware.contracts import ZERO, Actuated, BodyVelocity, Drive, DriveStatus, Health, LifecycleState, Observation, Perception
+from modlearn.hardware.contracts import (
+    ZERO,
+    Actuated,
+    BodyVelocity,
+    Drive,
+    DriveStatus,
+    Health,
+    LifecycleState,
+    Observation,
+    Perception,
+)
 
 
 @dataclass(frozen=True)

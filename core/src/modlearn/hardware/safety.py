@@ -15,7 +15,16 @@ from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from modlearn.hardware.contracts import ZERO, BodyVelocity, Drive, DriveStatus, Health, LifecycleError, LifecycleState, Odometry
+from modlearn.hardware.contracts import (
+    ZERO,
+    BodyVelocity,
+    Drive,
+    DriveStatus,
+    Health,
+    LifecycleError,
+    LifecycleState,
+    Odometry,
+)
 
 
 Vector3 = tuple[float, float, float]
