@@ -272,11 +272,11 @@ def _describe(err: dict[str, Any], model: Any, data: Any) -> str:
 
 
 def _override_at(overrides: dict[tuple[str, ...], str] | None, loc: tuple[Any, ...]) -> str | None:
-    """The ``--set`` assignment that set the value at ``loc`` (or a section around or inside it)."""
+    """The ``--set`` assignment that set the value at ``loc`` or a section around it, or the
+    ``kind`` of the section at ``loc`` (what a section-level error then comes from)."""
     key = tuple(str(k) for k in loc)
     for path, assignment in sorted((overrides or {}).items(), key=lambda kv: -len(kv[0])):
-        n = min(len(path), len(key))
-        if path[:n] == key[:n] and n:
+        if key[: len(path)] == path or (path[-1] == "kind" and path[:-1] == key):
             return assignment
     return None
 
