@@ -96,3 +96,23 @@ def test_no_device_and_no_emulate_gives_a_hint(trained_run, tmp_path):
     assert res.exit_code == 1
     assert "no heartbeat from node(s) [0]" in res.output and "hint: no device answered" in res.output
     assert "--emulate" in res.output and "Traceback" not in res.output
+
+
+def test_a_failing_stop_sequence_is_reported_not_raised(trained_run, tmp_path):
+    from modlearn.deploy import Deployment, load_agent, load_deploy_config
+    from modlearn.plugins import get_plugins
+
+    plugins = get_plugins()
+    cfg = load_deploy_config(deploy_cfg(tmp_path, episodes=None, duration_s=0.3), plugins.registry)
+    agent, _, _ = load_agent(trained_run, plugins)
+    dep = Deployment(cfg, agent, plugins, emulate=True)
+    real = dep.perception.cleanup
+
+    def broken():
+        real()
+        raise OSError("camera gone")
+
+    dep.perception.cleanup = broken
+    summary = dep.run()
+    assert summary["status"] == "fault: stop sequence: OSError: camera gone"
+    assert dep.drive.lifecycle.value == "unconfigured"  # the drive was still stopped and cleaned up

@@ -338,9 +338,16 @@ class Deployment:
         self._stopping = True
         try:
             self.robot.stop()
+        except Exception as exc:  # reported, never raised past the summary
+            if not self.status.startswith("fault"):
+                self.status = f"fault: stop sequence: {type(exc).__name__}: {exc}"
         finally:
             if self.emulator is not None:
-                self.emulator.stop()
+                try:
+                    self.emulator.stop()
+                except Exception as exc:
+                    if not self.status.startswith("fault"):
+                        self.status = f"fault: emulator stop: {type(exc).__name__}: {exc}"
 
 
 def status_line(stats: LoopStats) -> str:
