@@ -19,7 +19,7 @@ agent:
     gamma: 0.99
     epsilon: 0.0       # explore by the model alone: a pair never tried is worth 0, above any known pair that only costs
   gate:
-    kind: paper
+    kind: fit
     window: 10
     lam: 1.0
     state_changes: true  # p_i^t of a change of state: self-loops of a held action say nothing about the opponent

@@ -1,5 +1,6 @@
 """The architecture boundary: the core never imports a plugin; a plugin imports only the core's
-public modules (``modlearn.PUBLIC_MODULES``) and never another plugin."""
+public modules (``modlearn.PUBLIC_MODULES``) and never another plugin; the core has no import
+cycle at module level; nothing outside a plugin reads a component's private attributes."""
 
 import ast
 from pathlib import Path
@@ -68,3 +69,121 @@ def test_boundary_check_detects_violations(tmp_path):
     assert not _allowed("modlearn.plugins.load_plugins")
     assert "modlearn_other.thing" in names
     assert _allowed("modlearn.Predictor") and _allowed("modlearn.testing.check_predictor")
+
+
+# --- the core's own structure ------------------------------------------------------------------
+
+CORE = ROOT / "core" / "src"
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(CORE).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def module_level_imports(path: Path, modules: set[str]):
+    """The core modules that ``path`` imports when it is imported: statements at module level
+    (not in functions, not under ``if TYPE_CHECKING``). ``from a import b`` names ``a.b`` when that
+    is a module, else ``a`` (a parent package is not counted for its submodules)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    todo = list(tree.body)
+    while todo:
+        node = todo.pop()
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            todo.extend(node.orelse)
+            continue
+        if isinstance(node, ast.If | ast.Try | ast.With):
+            for field in ("body", "orelse", "finalbody", "handlers"):
+                for child in getattr(node, field, []):
+                    todo.extend(child.body if isinstance(child, ast.ExceptHandler) else [child])
+        elif isinstance(node, ast.Import):
+            yield from (a.name for a in node.names if a.name in modules)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            for a in node.names:
+                full = f"{node.module}.{a.name}"
+                if full in modules:
+                    yield full
+                elif node.module in modules:
+                    yield node.module
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[set[str]]:
+    """The strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[set[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = set()
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.add(w)
+                if w == v:
+                    break
+            if len(comp) > 1 or v in graph.get(v, ()):
+                out.append(comp)
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def core_graph() -> dict[str, set[str]]:
+    files = {module_name(p): p for p in python_files(CORE)}
+    return {name: set(module_level_imports(path, set(files))) - {name} for name, path in files.items()}
+
+
+def test_the_core_has_no_import_cycles_at_module_level():
+    cycles = [sorted(c) for c in import_cycles(core_graph())]
+    assert not cycles, f"module-level import cycles in the core: {cycles}"
+
+
+def test_the_cycle_check_finds_a_cycle():
+    assert import_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [{"a", "b", "c"}]
+    assert import_cycles({"a": {"b"}, "b": set()}) == []
+
+
+def private_reads(path: Path) -> list[str]:
+    """``x._name`` where ``x`` is not ``self``/``cls`` nor a class defined in the same file: a read
+    of another object's private attribute."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    own = {n.name for n in ast.walk(tree) if isinstance(n, ast.ClassDef)} | {"self", "cls"}
+    return [f"{path.relative_to(ROOT)}:{n.lineno} reads {ast.unparse(n)}" for n in ast.walk(tree)
+            if isinstance(n, ast.Attribute) and n.attr.startswith("_") and not n.attr.startswith("__")
+            and not (isinstance(n.value, ast.Name) and n.value.id in own)]  # fmt: skip
+
+
+def test_nothing_outside_a_plugin_reads_a_component_s_private_attributes():
+    """The core and the examples use components through their contracts only (a plugin's own
+    tests may look inside it)."""
+    bad = [r for folder in (CORE, ROOT / "examples") for p in python_files(folder) for r in private_reads(p)]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_private_read_check_finds_one(tmp_path):
+    p = tmp_path / "x.py"
+    p.write_text("class A:\n    def f(self, gate):\n        return self._a, A._b, gate._selected\n")
+    assert [r.rsplit(" ", 1)[1] for r in private_reads_at(p)] == ["gate._selected"]
+
+
+def private_reads_at(path: Path) -> list[str]:
+    global ROOT
+    old, ROOT = ROOT, path.parent  # noqa: PLW0603
+    try:
+        return private_reads(path)
+    finally:
+        ROOT = old

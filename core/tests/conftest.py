@@ -31,7 +31,7 @@ environment: {kind: toy_corridor, length: 6}
 agent:
   predictor: {kind: toy_counts}
   planner: {kind: toy_vi}
-  gate: {kind: paper, window: 4, min_evidence: 3, new_module_test: signal, signal_threshold: 0.3, min_trials: 5}
+  gate: {kind: paper, window: 4, min_evidence: 3, signal_threshold: 0.3, min_trials: 5}
   new_module: {feed_steps: 5, feed_trials: 2}
 schedule:
   - {trials: 20, opponent: push}

@@ -38,10 +38,10 @@ def runs(tmp_path_factory):
     run of another seed (for a file of another run)."""
     root = tmp_path_factory.mktemp("faults")
     registry = get_plugins().registry
-    cfg = validate_config(short_config("paper"), registry)
+    cfg = validate_config(short_config("fit"), registry)
     train(cfg, run_dir=root / "base", stop_after=AT)
     reference = strip(read_metrics(train(cfg, run_dir=root / "ref", stop_after=AT + MORE).directory))
-    other = validate_config({**short_config("paper"), "seed": 1}, registry)
+    other = validate_config({**short_config("fit"), "seed": 1}, registry)
     train(other, run_dir=root / "other", stop_after=AT)
     assert read_metrics(root / "base")[-1]["modules"] == 2
     return root, reference
@@ -78,6 +78,19 @@ def truncate(name: str, keep: float = 0.5) -> Callable[[Path], None]:
         path = run / name
         data = path.read_bytes()
         path.write_bytes(data[: int(len(data) * keep)])
+
+    return apply
+
+
+def tear(name: str, keep: float = 0.5) -> Callable[[Path], None]:
+    """Cut the text file ``name`` at ``keep`` of its length, inside a line (its first 4 characters
+    kept): a write torn in the middle of a key, whatever the file's length."""
+
+    def apply(run: Path) -> None:
+        path = run / name
+        data = path.read_bytes()
+        start = data.rfind(b"\n", 0, int(len(data) * keep)) + 1
+        path.write_bytes(data[: start + 4])
 
     return apply
 
@@ -187,7 +200,7 @@ REFUSED = {
     "metrics_torn_inside": (edit_metrics(lambda ls: ls[:39] + [ls[39][:20]]), ["metrics.jsonl", "torn"]),
     "metrics_deleted": (delete("metrics.jsonl"), ["metrics.jsonl", "0 complete lines"]),
     "config_deleted": (delete("config.yaml"), ["config.yaml"]),
-    "config_truncated": (truncate("config.yaml", 0.3), ["config.yaml"]),
+    "config_truncated": (tear("config.yaml", 0.3), ["config.yaml"]),
     "checkpoint_a_file": (lambda run: (delete("checkpoint")(run), (run / "checkpoint").write_text("x")),
                           ["checkpoint", "not a folder"]),  # fmt: skip
     "agent_a_folder": (lambda run: (delete("checkpoint/agent.json")(run), (run / "checkpoint" / "agent.json").mkdir()),
@@ -337,7 +350,7 @@ def test_a_full_disk_while_checkpointing_keeps_the_previous_checkpoint(runs, tmp
 def test_a_read_only_run_dir_and_a_run_dir_that_is_a_file(runs, tmp_path, monkeypatch):
     root, _ = runs
     cfg_file = tmp_path / "short.yaml"
-    cfg_file.write_text(yaml.safe_dump(short_config("paper")))
+    cfg_file.write_text(yaml.safe_dump(short_config("fit")))
     afile = tmp_path / "afile"
     afile.write_text("x")
     res = cli("train", str(cfg_file), "--run-dir", str(afile), "--quiet")

@@ -1,8 +1,7 @@
 import numpy as np
 import pytest
-from modlearn.gates import OracleGate, PaperGate
-from modlearn.interfaces import GateInput
-from modlearn.testing import check_environment, check_gate, check_planner, check_predictor
+from modlearn.gates import FitGate, OracleGate, PaperGate
+from modlearn.testing import check_environment, check_gate, check_planner, check_predictor, gate_input
 from toys import ToyEnv, ToyPlanner, ToyPredictor
 
 
@@ -12,8 +11,28 @@ def test_toys_pass_the_kit():
     check_planner(lambda: ToyPlanner(n_states=6, n_actions=2, seed=0))
 
 
-def test_paper_gate_passes_the_kit():
+def test_paper_and_fit_gates_pass_the_kit():
     check_gate(lambda: PaperGate(PaperGate.Config(window=10, min_trials=0)))
+    check_gate(lambda: FitGate(FitGate.Config(window=10, min_trials=0)))
+    check_gate(lambda: FitGate(FitGate.Config(window=10, min_trials=0, state_changes=True)))
+
+
+def test_kit_catches_a_gate_that_does_not_count_its_modules():
+    class Forgetful(PaperGate):
+        def add_module(self):
+            pass
+
+    with pytest.raises(AssertionError, match="n_modules must count"):
+        check_gate(lambda: Forgetful(PaperGate.Config(min_trials=0)))
+
+
+def test_kit_catches_a_planner_whose_reseed_does_not_restart_its_generator():
+    class Unseeded(ToyPlanner):
+        def reseed(self, seed):
+            self.rng = np.random.default_rng()
+
+    with pytest.raises(AssertionError, match="reseed"):
+        check_planner(lambda: Unseeded(ToyPlanner.Config(epsilon=0.5), n_states=6, n_actions=2, seed=0))
 
 
 def test_kit_catches_a_broken_predictor():
@@ -41,7 +60,7 @@ def test_paper_gate_equation():
     gate.begin_trial()
     seq = [(0.5, 0.1), (0.2, 0.3), (0.1, 0.4), (0.0, 0.9)]
     for p in seq:
-        d = gate.step(GateInput(prob=np.array(p), visits=np.array([9, 9])))
+        d = gate.step(gate_input(p, [9, 9]))
     # g_i = prod over the last T=3 steps of exp(lambda p_i)
     expected = np.log([np.prod(np.exp(2.0 * np.array([s[i] for s in seq[-3:]]))) for i in range(2)])
     assert np.allclose(d.signal, expected)
@@ -51,15 +70,18 @@ def test_paper_gate_equation():
 def test_oracle_gate_maps_policies_and_requests_modules():
     gate = OracleGate()
     gate.add_module()
-    d = gate.step(GateInput(np.array([0.1]), np.array([1]), opponent_policy="block_right"))
+    gate.observe_truth("block_right")
+    d = gate.step(gate_input([0.1], [1]))
     assert d.selected == 0 and not d.all_bad
-    d = gate.step(GateInput(np.array([0.1]), np.array([1]), opponent_policy="block_left"))
+    gate.observe_truth("block_left")
+    d = gate.step(gate_input([0.1], [1]))
     assert d.all_bad
     gate.add_module()
-    d = gate.step(GateInput(np.array([0.1, 0.1]), np.array([1, 1]), opponent_policy="block_left"))
+    d = gate.step(gate_input([0.1, 0.1], [1, 1]))
     assert d.selected == 1 and not d.all_bad
+    gate.observe_truth(None)
     with pytest.raises(ValueError, match="opponent policy"):
-        gate.step(GateInput(np.array([0.1, 0.1]), np.array([1, 1])))
+        gate.step(gate_input([0.1, 0.1], [1, 1]))
 
 
 @pytest.mark.parametrize("gate_cls", ["bayes", "rlcd"])
@@ -78,8 +100,8 @@ def test_bayes_gate_prefers_the_better_module():
     gate.add_module()
     gate.begin_trial()
     for _ in range(10):  # module 0 knows these pairs and predicts them better than a module that does not
-        d = gate.step(GateInput(prob=np.array([0.6, 1e-5]), visits=np.array([9, 0])))
+        d = gate.step(gate_input(np.array([0.6, 1e-5]), np.array([9, 0])))
     assert d.selected == 0 and not d.all_bad
     for _ in range(20):
-        d = gate.step(GateInput(prob=np.array([0.01, 0.7]), visits=np.array([9, 9])))
+        d = gate.step(gate_input(np.array([0.01, 0.7]), np.array([9, 9])))
     assert d.selected == 1 and not d.all_bad

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from modlearn.gates import BayesGate, OracleGate, PaperGate, RLCDGate
-from modlearn.interfaces import GateInput
+from modlearn.gates import BayesGate, FitGate, OracleGate, OracleStepGate, PaperGate, RLCDGate
+from modlearn.interfaces import GateInput, Transition
 from modlearn.io import FileFormatError, read_arrays, write_arrays
 from modlearn_planner_dp import DPPlanner
 from modlearn_predictor_counts import CountsPredictor
@@ -140,7 +140,7 @@ def test_dp_planner_round_trips_exactly_at_full_size(tmp_path, data, seed, epsil
     p.act(pool[0])  # the generator has moved
     p.save(tmp_path / "dp")
     q = DPPlanner(cfg, n_states=S, n_actions=A, seed=seed + 1)
-    q.load_state(tmp_path / "dp")
+    q.load(tmp_path / "dp")
     states = sorted(set(pool) | {0, S - 1})
 
     def same() -> None:
@@ -165,12 +165,12 @@ def test_dp_planner_round_trips_exactly_at_full_size(tmp_path, data, seed, epsil
 # --- gates ------------------------------------------------------------------------------------
 
 GATES = {
-    "paper_fit": lambda: PaperGate(PaperGate.Config(window=4, min_trials=1, min_known=1, run_trials=3, alarm_llr=2.0)),
-    "paper_signal": lambda: PaperGate(PaperGate.Config(window=3, new_module_test="signal", min_trials=0,
-                                                       min_evidence=1, state_changes=True)),  # fmt: skip
-    "bayes": lambda: BayesGate(BayesGate.Config(min_trials=1, min_known=1, run_trials=2, decide=0.6)),
+    "fit": lambda: FitGate(FitGate.Config(window=4, min_trials=1, min_known=1, alarm_llr=2.0, state_changes=True)),
+    "paper": lambda: PaperGate(PaperGate.Config(window=3, min_trials=0, min_evidence=1)),
+    "bayes": lambda: BayesGate(BayesGate.Config(min_trials=1, min_known=1, decide=0.6)),
     "rlcd": lambda: RLCDGate(RLCDGate.Config(e_min=-0.05)),
     "oracle": lambda: OracleGate(),
+    "oracle_step": lambda: OracleStepGate(),
 }
 POLICIES = ["block_left", "block_right", "random"]
 
@@ -205,9 +205,9 @@ def run_gate(gate, trials) -> list:
         out.append(("current", gate.current()))
         for st_ in steps:
             n = gate.n_modules
-            obs = GateInput(prob=np.array(st_["prob"][:n]), visits=np.array(st_["visits"][:n]), opponent_policy=policy,
-                            transition=st_["transition"], novelty=np.array(st_["novelty"][:n]),
-                            reward=st_["reward"], terminal=st_["terminal"], stay_prob=np.array(st_["stay"][:n]))  # fmt: skip
+            obs = GateInput(transition=Transition(*st_["transition"], st_["reward"], st_["terminal"]),
+                            prob=np.array(st_["prob"][:n]), visits=np.array(st_["visits"][:n]),
+                            novelty=np.array(st_["novelty"][:n]), stay_prob=np.array(st_["stay"][:n]))  # fmt: skip
             d = gate.step(obs)
             sig = None if d.signal is None else np.asarray(d.signal).tolist()
             out.append((d.selected, d.all_bad, sig))
@@ -219,7 +219,7 @@ def run_gate(gate, trials) -> list:
 
 def answers(gate) -> tuple:
     """What the learner asks a gate between steps."""
-    w = gate.weights()
+    w = gate.weights() if isinstance(gate, BayesGate) else None
     doubt = gate.in_doubt()
     extra = gate.p_new() if isinstance(gate, BayesGate) else None
     return (gate.current(), None if w is None else w.tolist(), None if doubt is None else doubt.tolist(), extra)

@@ -24,7 +24,7 @@ MODLEARN = [sys.executable, "-c", "from modlearn.cli import main; main()"]
 STAGES = (30, 30, 20)
 
 
-def short_config(gate: str = "paper") -> dict:
+def short_config(gate: str = "fit") -> dict:
     """examples/passing.yaml with a short schedule in which a module is added within a few trials
     of the first switch (a judged module after 10 trials, one feed trial)."""
     data = yaml.safe_load((ROOT / "examples" / "passing.yaml").read_text())
@@ -60,7 +60,7 @@ def add_trial(records: list[dict]) -> int:
     return next(r["trial"] for r in records if r["added_module_at_step"])
 
 
-@pytest.mark.parametrize("gate", ["paper", "bayes"])
+@pytest.mark.parametrize("gate", ["fit", "bayes"])
 def test_resumed_at_13_points_is_the_uninterrupted_run(tmp_path, tmp_path_factory, gate):
     full = full_run(tmp_path_factory, gate)
     total = sum(STAGES)
@@ -107,9 +107,9 @@ def _lines(path: Path) -> int:
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_checkpoints_at_the_trial_boundary_and_the_resume_is_exact(tmp_path, tmp_path_factory, signum):
-    full = full_run(tmp_path_factory, "paper")
+    full = full_run(tmp_path_factory, "fit")
     cfg_file = tmp_path / "short.yaml"
-    cfg_file.write_text(yaml.safe_dump(short_config("paper")))
+    cfg_file.write_text(yaml.safe_dump(short_config("fit")))
     run_dir = tmp_path / "run"
     proc = _start(cfg_file, run_dir)
     deadline = time.monotonic() + 120
@@ -133,7 +133,7 @@ def test_a_signal_checkpoints_at_the_trial_boundary_and_the_resume_is_exact(tmp_
 
 def test_training_interrupted_in_process(tmp_path, tmp_path_factory, monkeypatch):
     """The signal handler's path without a subprocess: the request is honoured after the trial."""
-    cfg = validate_config(short_config("paper"), get_plugins().registry)
+    cfg = validate_config(short_config("fit"), get_plugins().registry)
     calls = []
 
     def on_trial(rec, recent):
@@ -146,11 +146,11 @@ def test_training_interrupted_in_process(tmp_path, tmp_path_factory, monkeypatch
     assert exc.value.trials_done == 9 and exc.value.exit_code == 143 and calls[-1] == 8
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handlers are given back
     train(cfg, run_dir=tmp_path / "run", resume=True)
-    assert strip(read_metrics(tmp_path / "run")) == strip(full_run(tmp_path_factory, "paper"))
+    assert strip(read_metrics(tmp_path / "run")) == strip(full_run(tmp_path_factory, "fit"))
 
 
 def test_a_second_signal_stops_at_once_and_the_last_checkpoint_stands(tmp_path, tmp_path_factory):
-    cfg = validate_config(short_config("paper"), get_plugins().registry)
+    cfg = validate_config(short_config("fit"), get_plugins().registry)
 
     def on_trial(rec, recent):
         if rec["trial"] == 10:  # checkpoints every 7 trials: the last one covers 7
@@ -163,4 +163,4 @@ def test_a_second_signal_stops_at_once_and_the_last_checkpoint_stands(tmp_path, 
     assert "second SIGTERM" in exc.value.message and "after trial 7 stands" in exc.value.message
     assert len(read_metrics(tmp_path / "run")) == 11  # the metrics went further than the checkpoint
     train(cfg, run_dir=tmp_path / "run", resume=True)
-    assert strip(read_metrics(tmp_path / "run")) == strip(full_run(tmp_path_factory, "paper"))
+    assert strip(read_metrics(tmp_path / "run")) == strip(full_run(tmp_path_factory, "fit"))

@@ -131,7 +131,7 @@ def test_cli_train_eval_plot_experiment(toy_dist, tmp_path):
 def test_fig7_conditions_are_changes_of_the_base_config():
     from modlearn.experiment import condition_config
 
-    base = {"agent": {"gate": {"kind": "paper", "window": 10, "min_known": 3, "state_changes": True},
+    base = {"agent": {"gate": {"kind": "fit", "window": 10, "min_known": 3, "state_changes": True},
                       "planner": {"kind": "dp", "epsilon": 0.0}},
             "schedule": [{"trials": 4, "opponent": "a"}, {"trials": 4, "opponent": "b"}]}  # fmt: skip
     bayes = condition_config(base, "multi_sched_bayes", 7, Path("out"))

@@ -18,6 +18,9 @@ from modlearn.interfaces import (
     Planner,
     PlanningModel,
     Predictor,
+    Score,
+    StrictModel,
+    Transition,
     transition_batch,
 )
 from modlearn.plugins import get_plugins, get_registry
@@ -53,6 +56,9 @@ __all__ = [
     "Planner",
     "PlanningModel",
     "Predictor",
+    "Score",
+    "StrictModel",
+    "Transition",
     "transition_batch",
     "Registry",
     "RegistryError",

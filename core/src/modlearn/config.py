@@ -14,16 +14,13 @@ import yaml
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, create_model, model_validator
 from pydantic_core import PydanticCustomError
 
+from modlearn.interfaces import ComponentConfig, StrictModel
 from modlearn.registry import Registry, did_you_mean
 
 RANDOM = "random"  #: the stage opponent meaning "a policy drawn at random for each trial"
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class Stage(_Strict):
+class Stage(StrictModel):
     """One stage of the learning schedule (paper section 4.1)."""
 
     trials: int = Field(gt=0, description="number of trials in this stage")
@@ -39,7 +36,7 @@ class Stage(_Strict):
         return self
 
 
-class NewModuleConfig(_Strict):
+class NewModuleConfig(StrictModel):
     """When and how a module is added (paper section 3.4)."""
 
     enabled: bool = Field(True, description="false: never add modules (the monolithic baseline)")
@@ -59,9 +56,13 @@ class NewModuleConfig(_Strict):
         "of its model until a trial decides: into it when a trial looks right (or the oldest, beyond this many), "
         "to the new module if one is added; 0: every trial goes in at once",
     )
+    window: int = Field(
+        10, ge=1, description="when a module is added, the transitions of this many last steps go to it (the "
+        "steps that showed every module was wrong)"
+    )
 
 
-class OpeningConfig(_Strict):
+class OpeningConfig(StrictModel):
     """Look before acting: at a trial's start the agent holds one action (a stop) until the world
     changes, so that the gate has seen the opponent move before any module's policy acts."""
 
@@ -73,7 +74,7 @@ class OpeningConfig(_Strict):
     )
 
 
-class RunConfig(_Strict):
+class RunConfig(StrictModel):
     checkpoint_every: int = Field(50, gt=0, description="write a checkpoint every N trials")
     max_steps_per_trial: int | None = Field(None, gt=0, description="override the environment's step limit")
 
@@ -105,30 +106,28 @@ def _slot_union(registry: Registry, slot: str) -> Any:
     return Annotated[Union[tuple(models)], Field(discriminator="kind")]  # noqa: UP007
 
 
+class AgentConfig(StrictModel):
+    """The ``agent`` section: the learner's own settings and its three component slots (typed here
+    as any component config; :func:`experiment_model` narrows each slot to the loaded kinds)."""
+
+    max_modules: int = Field(8, ge=1, description="upper bound on the number of modules")
+    new_module: NewModuleConfig = NewModuleConfig()
+    assign_experience: Literal["step", "trial"] = Field(
+        "step",
+        description="step: each transition goes to the module selected at that step (section 3); trial: at "
+        "the trial's end all of its transitions go to the module the gate then selects",
+    )
+    opening: OpeningConfig = OpeningConfig()
+    predictor: ComponentConfig
+    planner: ComponentConfig
+    gate: ComponentConfig
+
+
 def experiment_model(registry: Registry) -> type[BaseModel]:
     """The ``ExperimentConfig`` model for the components in ``registry``."""
     agent = create_model(
         "AgentConfig",
-        __config__=ConfigDict(extra="forbid", frozen=True),
-        max_modules=(int, Field(8, ge=1, description="upper bound on the number of modules")),
-        new_module=(NewModuleConfig, NewModuleConfig()),
-        act=(
-            Literal["selected", "mixture"],
-            Field(
-                "selected",
-                description="selected: the selected module's policy acts (hard selection, section 3); mixture: "
-                "argmax_a sum_i w_i Q_i(s, a) with the gate's belief w (QMDP; gates without a belief act as selected)",
-            ),
-        ),
-        assign_experience=(
-            Literal["step", "trial"],
-            Field(
-                "step",
-                description="step: each transition goes to the module selected at that step (section 3); trial: at "
-                "the trial's end all of its transitions go to the module the gate then selects",
-            ),
-        ),
-        opening=(OpeningConfig, OpeningConfig()),
+        __base__=AgentConfig,
         predictor=(_slot_union(registry, "predictor"), ...),
         planner=(_slot_union(registry, "planner"), ...),
         gate=(_slot_union(registry, "gate"), ...),

@@ -43,13 +43,13 @@ from pydantic import BaseModel, ConfigDict, Field, create_model
 from modlearn.cli import app, err, fail, out
 from modlearn.config import ConfigError, _slot_union, read_yaml, validate_model
 from modlearn.hardware import Health, Observation, RobotEnvironment, TernaryActions
+from modlearn.interfaces import StrictModel
 from modlearn.learner import ModularAgent
 from modlearn.plugins import Plugins, get_plugins
 from modlearn.registry import Registry
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+_Strict = StrictModel  # modlearn's one strict config base: unknown keys rejected, frozen
 
 
 class ActionsConfig(_Strict):
@@ -104,8 +104,7 @@ def load_agent(run_dir: Path, plugins: Plugins) -> tuple[ModularAgent, int, int]
     agent = ModularAgent(cfg.agent, plugins.registry, n_states=n_states, n_actions=n_actions, seed=cfg.seed)
     if read_checkpoint(run_dir, agent) == 0:
         raise ValueError(f"{run_dir}: the run has no checkpoint to deploy")
-    agent.learning = False
-    agent.feed_left = 0
+    agent.freeze()
     return agent, n_states, n_actions
 
 

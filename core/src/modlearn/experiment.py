@@ -21,7 +21,6 @@ import yaml
 
 from modlearn.analysis import mean_ci95, success_curve, summarize_run
 from modlearn.config import ConfigError, read_yaml, validate_config
-from modlearn.gates import FitConfig
 from modlearn.io import atomic_write
 from modlearn.plugins import get_plugins
 from modlearn.registry import did_you_mean
@@ -38,10 +37,11 @@ ORACLE = {"agent": {"gate": {"kind": "oracle"}}}
 
 
 def _bayes(base: dict[str, Any]) -> dict[str, Any]:
-    """The ``bayes`` gate in place of the base's, with the base's settings of the new-module
-    evidence that both gates share (:class:`modlearn.gates.FitConfig`)."""
+    """The ``bayes`` gate in place of the base's, with those of the base gate's settings that the
+    ``bayes`` gate has too (the new-module evidence the ``fit`` and ``bayes`` gates share)."""
     gate = base.get("agent", {}).get("gate", {})
-    return {"agent": {"gate": {"kind": "bayes", **{k: v for k, v in gate.items() if k in FitConfig.model_fields}}}}
+    fields = get_plugins().registry.config_model("gate", "bayes").model_fields
+    return {"agent": {"gate": {"kind": "bayes", **{k: v for k, v in gate.items() if k in fields and k != "kind"}}}}
 
 
 def _no_schedule(base: dict[str, Any]) -> dict[str, Any]:
@@ -64,7 +64,7 @@ FIG7_CONDITIONS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "multi_nosched": _no_schedule,
     "mono_nosched": lambda base: _merge(_no_schedule(base), MONO),
     "oracle_sched": lambda base: ORACLE,
-    "oracle_step_sched": lambda base: {"agent": {"gate": {"kind": "oracle", "before_first_action": False}}},
+    "oracle_step_sched": lambda base: {"agent": {"gate": {"kind": "oracle_step"}}},
     "multi_sched_noopening": lambda base: NO_OPENING,
     "mono_sched_noopening": lambda base: _merge(NO_OPENING, MONO),
     "oracle_sched_noopening": lambda base: _merge(NO_OPENING, ORACLE),

@@ -19,17 +19,20 @@ import enum
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 __all__ = [
+    "StrictModel",
     "ComponentConfig",
     "Component",
     "Outcome",
     "Environment",
     "PlanningModel",
+    "Transition",
+    "Score",
     "transition_batch",
     "Predictor",
     "Planner",
@@ -39,14 +42,19 @@ __all__ = [
 ]
 
 
-class ComponentConfig(BaseModel):
+class StrictModel(BaseModel):
+    """Base of every config model of modlearn and its plugins: unknown keys are rejected and a
+    validated config is frozen."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ComponentConfig(StrictModel):
     """Base of every component's config model.
 
     Subclass it with the component's own fields. Unknown keys are rejected. The ``kind`` field is
     added by the registry when the component is registered, so a config model never declares it.
     """
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
 
 class Component:
@@ -166,6 +174,28 @@ class PlanningModel:
             raise ValueError("PlanningModel: a row's probabilities do not sum to 1")
 
 
+class Transition(NamedTuple):
+    """One observed step: from ``state`` the agent took ``action``, the world went to
+    ``next_state`` with ``reward``; ``terminal`` if that ended the trial. What a module stores
+    (``Module.pending``, held trials, checkpoints) and what a gate sees (:attr:`GateInput.transition`)."""
+
+    state: int
+    action: int
+    next_state: int
+    reward: float
+    terminal: bool
+
+
+class Score(NamedTuple):
+    """One module's view of one :class:`Transition` (:meth:`Predictor.score`): what the gate gets
+    per module in :class:`GateInput`."""
+
+    prob: float  #: P(s', terminal, reward | s, a) (:meth:`Predictor.transition_prob`)
+    visits: float  #: the evidence for (s, a) (:meth:`Predictor.visits`)
+    novelty: float  #: the probability that (s, a)'s next successor is new (:meth:`Predictor.novelty`)
+    stay_prob: float  #: P(s, not terminal | s, a): that the state stays the same
+
+
 def transition_batch(
     owner: str, n_states: int, n_actions: int, state: Any, action: Any, next_state: Any, reward: Any, terminal: Any
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -242,6 +272,16 @@ class Predictor(Component, ABC):
         Default: 1 / (visits + 1); count models give Good-Turing's unseen mass."""
         return 1.0 / (np.asarray(self.visits(state, action), dtype=float) + 1.0)
 
+    def score(self, t: Transition) -> Score:
+        """Everything the gate needs from this model about one observed transition, in one call
+        (the learner calls it once per module per step). Default: :meth:`transition_prob`,
+        :meth:`visits`, :meth:`novelty` and the probability of no change, each on a batch of one;
+        a model may answer them together."""
+        s, a, s2 = np.array([t.state]), np.array([t.action]), np.array([t.next_state])
+        prob = self.transition_prob(s, a, s2, np.array([bool(t.terminal)]), np.array([float(t.reward)]))
+        stay = self.transition_prob(s, a, s, np.array([False]))
+        return Score(float(prob[0]), float(self.visits(s, a)[0]), float(self.novelty(s, a)[0]), float(stay[0]))
+
     @abstractmethod
     def planning_model(self) -> PlanningModel:
         """Successor distributions and expected rewards of the known (s, a) pairs (eq. 1, 2)."""
@@ -283,44 +323,43 @@ class Planner(Component, ABC):
         """The action to take: greedy on Q (ties broken by the seeded generator), with the
         planner's exploration when ``explore``."""
 
+    @abstractmethod
     def reseed(self, seed: int) -> None:
         """Restart the generator behind exploration and tie-breaking from ``seed``. The learner
-        calls it at each trial start so that a resumed run acts exactly like an uninterrupted
-        one; a planner without it still works, but resumed runs then diverge."""
-        raise NotImplementedError
+        calls it at each trial start so that a resumed run acts exactly like an uninterrupted one."""
 
-    def save(self, path: Path) -> None:
-        """Write the planner's state (values) to ``path``; optional, since it can re-plan."""
-        raise NotImplementedError
+    def save(self, path: Path) -> bool:
+        """Write what :meth:`plan` computed (values, the generator's state) to ``path`` (one file,
+        written atomically) and return True, so that a loaded agent acts exactly as it did.
+        Default: nothing is written and False returned; the learner then re-plans on load."""
+        return False
 
-    def load_state(self, path: Path) -> None:
-        """Read what :meth:`save` wrote."""
-        raise NotImplementedError
+    def load(self, path: Path) -> None:
+        """Read what :meth:`save` wrote; raise ``ValueError`` naming the file and the problem.
+        Called only for a file :meth:`save` wrote (default: nothing to read)."""
 
 
 @dataclass(frozen=True)
 class GateInput:
-    """What a gate sees at one step, one entry per module.
+    """What a gate sees at one step: the transition just observed and, per module i (arrays of
+    length ``n_modules``), module i's view of it. Every field is always set.
 
-    ``prob[i]`` is module i's P(s_t | s_{t-1}, a_{t-1}) of the transition just observed;
-    ``visits[i]`` is module i's evidence for (s_{t-1}, a_{t-1}) (0 = never seen).
-    ``opponent_policy`` is ground truth, present only so that the oracle baseline can exist;
-    a learning gate must ignore it. ``transition`` is the observed (s, a, s'), for gates that
-    treat a repeated transition differently from a new one. ``novelty[i]`` is module i's
-    :meth:`Predictor.novelty` of (s_{t-1}, a_{t-1}), when the learner provides it; ``reward``
-    and ``terminal`` are the transition's reward and whether it ended the trial. ``stay_prob[i]``
-    is module i's probability that the state stays the same, P(s_{t-1}, not terminal |
-    s_{t-1}, a_{t-1}) (a held action that changes nothing), for gates that score state changes.
+    * ``prob[i]``: P_i(s', terminal, reward | s, a) of the transition (:meth:`Predictor.transition_prob`);
+    * ``visits[i]``: module i's evidence for (s, a) (0 = never seen, :meth:`Predictor.visits`);
+    * ``novelty[i]``: the probability that (s, a)'s next successor is new to module i
+      (:meth:`Predictor.novelty`);
+    * ``stay_prob[i]``: P_i(s, not terminal | s, a), that the state stays the same (a held action
+      that changes nothing), for gates that score changes of state.
+
+    Ground truth (the other agent's policy) is not part of it: a gate that needs it (the oracle
+    baseline) keeps what :meth:`Gate.observe_truth` gave it.
     """
 
+    transition: Transition
     prob: np.ndarray
     visits: np.ndarray
-    opponent_policy: str | None = None
-    transition: tuple[int, int, int] | None = None
-    novelty: np.ndarray | None = None
-    reward: float | None = None
-    terminal: bool | None = None
-    stay_prob: np.ndarray | None = None
+    novelty: np.ndarray
+    stay_prob: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -338,34 +377,34 @@ class Gate(Component, ABC):
 
     Context keywords at construction: ``seed: int``.
 
-    The learner calls :meth:`begin_trial` when a trial starts, :meth:`step` after each observed
-    transition, and :meth:`add_module` after it appends a module (which gets index
-    ``n_modules - 1``). Before the first transition of a trial, :meth:`current` says which module
-    acts.
+    The learner calls :meth:`begin_trial` when a trial starts, then :meth:`observe_truth`,
+    :meth:`step` after each observed transition, and :meth:`add_module` after it appends a module
+    (which gets index ``n_modules - 1``). Before the first transition of a trial, :meth:`current`
+    says which module acts.
+
+    The base keeps the bookkeeping every gate needs: ``n_modules`` (counted by :meth:`add_module`;
+    an override calls ``super().add_module()``) and ``selected``, the module :meth:`current`
+    returns. Only :meth:`step` is required.
     """
 
     slot: ClassVar[str] = "gate"
+    n_modules: int = 0  #: how many modules there are (the base's :meth:`add_module` counts them)
+    selected: int = 0  #: the module selected now (:meth:`current`)
 
-    @abstractmethod
     def begin_trial(self) -> None:
-        """A new trial starts; the other agent may have changed its policy."""
+        """A new trial starts; the other agent may have changed its policy. Default: nothing."""
 
-    @abstractmethod
     def add_module(self) -> None:
-        """A module was appended."""
+        """A module was appended (index ``n_modules - 1``). Default: count it."""
+        self.n_modules += 1
 
     @abstractmethod
     def step(self, observation: GateInput) -> GateDecision:
-        """Take one transition's per-module probabilities; return the decision."""
+        """Take one transition's per-module view; return the decision (and set ``selected``)."""
 
-    @abstractmethod
     def current(self) -> int:
         """The module selected now."""
-
-    def weights(self) -> np.ndarray | None:
-        """The gate's belief over the modules now (non-negative, summing to 1), for an agent
-        that acts on a mixture of the modules' values; ``None`` (the default) if it has none."""
-        return None
+        return self.selected
 
     def in_doubt(self) -> np.ndarray | None:
         """At a trial's end (before the next :meth:`begin_trial`): per module, whether the trial
@@ -383,4 +422,5 @@ class Gate(Component, ABC):
         return {}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore what :meth:`state_dict` gave."""
+        """Restore what :meth:`state_dict` gave; raise ``ValueError`` whose message starts with the
+        bad field (``"selected: ..."``)."""

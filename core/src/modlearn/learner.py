@@ -20,13 +20,16 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from modlearn.interfaces import Gate, GateInput, Planner, Predictor
+from modlearn.interfaces import Gate, GateInput, Planner, Predictor, Transition
 from modlearn.io import atomic_write, file_sha256
 from modlearn.registry import Registry
+
+if TYPE_CHECKING:
+    from modlearn.config import AgentConfig
 
 #: agent.json's format name and version (1: before the per-file digests and the array container).
 CHECKPOINT_FORMAT = "modlearn-agent"
@@ -40,8 +43,8 @@ class Module:
 
     predictor: Predictor
     planner: Planner
-    pending: list[tuple[int, int, int, float, bool]] = field(default_factory=list)
-    held: list[list[tuple[int, int, int, float, bool]]] = field(default_factory=list)  # trials in doubt
+    pending: list[Transition] = field(default_factory=list)
+    held: list[list[Transition]] = field(default_factory=list)  # trials in doubt
     steps_selected: int = 0
     seconds: dict[str, float] = field(default_factory=lambda: {"update": 0.0, "plan": 0.0})
 
@@ -79,7 +82,7 @@ class ModularAgent:
     ``cfg`` is the validated ``agent`` section of an experiment config.
     """
 
-    def __init__(self, cfg: Any, registry: Registry, *, n_states: int, n_actions: int, seed: int) -> None:
+    def __init__(self, cfg: AgentConfig, registry: Registry, *, n_states: int, n_actions: int, seed: int) -> None:
         self.cfg = cfg
         self.registry = registry
         self.n_states, self.n_actions, self.seed = n_states, n_actions, seed
@@ -93,7 +96,8 @@ class ModularAgent:
         self.feed_trials_left = 0  # whole trials it still does
         self._feed_trial = False
         self.learning = True
-        self._window: deque[tuple[int, int]] = deque(maxlen=int(getattr(cfg.gate, "window", 10)))
+        # (module, index in its pending) of the last steps: what goes to a new module (section 3.4)
+        self._window: deque[tuple[int, int]] = deque(maxlen=cfg.new_module.window)
         self._trial = 0
         self._added_in_trial = False
         self.opening_left = 0  # steps of the trial's opening still to come
@@ -118,9 +122,16 @@ class ModularAgent:
 
     # --- the step loop -----------------------------------------------------------------------
 
+    def freeze(self) -> None:
+        """Stop learning (evaluation, deployment): no experience is stored, no module added, and
+        a new module's feeding ends; the gate still selects."""
+        self.learning = False
+        self.feed_left = 0
+
     def begin_trial(self, trial: int, opponent: str | None = None) -> None:
-        """A trial starts; restart each planner's generator from (seed, trial, module) when the
-        planner supports it, so a resumed run acts exactly like an uninterrupted one."""
+        """A trial starts; ``opponent`` is the ground truth for the gate's :meth:`Gate.observe_truth`
+        (used by the oracle baselines only). Each planner's generator restarts from (seed, trial,
+        module), so a resumed run acts exactly like an uninterrupted one."""
         self._trial = trial
         self.gate.begin_trial()
         self.gate.observe_truth(opponent)
@@ -128,7 +139,7 @@ class ModularAgent:
         self._added_in_trial = False
         self.opening_left = self.cfg.opening.max_steps if self.cfg.opening.action is not None else 0
         for i, m in enumerate(self.modules):
-            self._reseed(m.planner, derive_seed(self.seed, trial, i, 3))
+            m.planner.reseed(derive_seed(self.seed, trial, i, 3))
         self._feed_trial = self.feed_trials_left > 0 and self.learning
         if self._feed_trial:
             self.feed_trials_left -= 1
@@ -139,47 +150,26 @@ class ModularAgent:
         """The newest module acts and learns alone (section 3.4: fed "for a while")."""
         return self.feed_left > 0 or self._feed_trial
 
-    @staticmethod
-    def _reseed(planner: Planner, seed: int) -> None:
-        try:
-            planner.reseed(seed)
-        except NotImplementedError:
-            pass
-
     def act(self, state: int, *, explore: bool = True) -> int:
-        """The action for ``state`` (``explore``: with the planner's exploration): the selected
-        module's, or with ``act: mixture`` the best under the gate's belief over the modules; in
-        the trial's opening, the opening action."""
+        """The action for ``state``: the selected module's planner's (``explore``: with its
+        exploration); in the trial's opening, the opening action."""
         if self.opening_left > 0:
             return int(self.cfg.opening.action)
-        planner = self.modules[self.active].planner
-        weights = self.gate.weights() if self.cfg.act == "mixture" and not self._feeding else None
-        if weights is None or self.n_modules == 1:
-            return planner.act(int(state), explore=explore)
-        rng = getattr(planner, "rng", None)
-        epsilon = getattr(planner, "epsilon", None)
-        if explore and rng is not None and callable(epsilon) and rng.random() < epsilon(int(state)):
-            return int(rng.integers(self.n_actions))  # the selected module's exploration
-        q = sum(w * m.planner.q_values(int(state)) for w, m in zip(weights, self.modules, strict=True))
-        best = np.flatnonzero(q >= q.max() - 1e-9 * max(1.0, abs(float(q.max()))))
-        return int(best[0]) if len(best) == 1 or rng is None else int(best[rng.integers(len(best))])
+        return self.modules[self.active].planner.act(int(state), explore=explore)
 
-    def observe(
-        self, state: int, action: int, next_state: int, reward: float, terminal: bool, opponent: str | None = None
-    ) -> StepResult:
+    def _score(self, t: Transition) -> GateInput:
+        """Every module's view of the transition: one :meth:`Predictor.score` call per module."""
+        scores = np.array([m.predictor.score(t) for m in self.modules], dtype=float).reshape(self.n_modules, 4)
+        return GateInput(transition=t, prob=scores[:, 0], visits=scores[:, 1], novelty=scores[:, 2],
+                         stay_prob=scores[:, 3])  # fmt: skip
+
+    def observe(self, state: int, action: int, next_state: int, reward: float, terminal: bool) -> StepResult:
         """Score the transition under every module, let the gate choose, store the experience."""
-        s, a, s2, t = np.array([state]), np.array([action]), np.array([next_state]), np.array([bool(terminal)])
-        r = np.array([float(reward)])
-        probs = np.array([float(m.predictor.transition_prob(s, a, s2, t, r)[0]) for m in self.modules])
-        visits = np.array([float(m.predictor.visits(s, a)[0]) for m in self.modules])
-        novelty = np.array([float(m.predictor.novelty(s, a)[0]) for m in self.modules])
-        not_ended = np.array([False])  # P(the state stays the same | s, a), for gates that score state changes
-        stay = np.array([float(m.predictor.transition_prob(s, a, s, not_ended)[0]) for m in self.modules])
+        t = Transition(int(state), int(action), int(next_state), float(reward), bool(terminal))
+        observation = self._score(t)
         if self.opening_left > 0:
             self.opening_left = 0 if next_state != state or terminal else self.opening_left - 1
-        decision = self.gate.step(GateInput(prob=probs, visits=visits, opponent_policy=opponent, novelty=novelty,
-                                            transition=(int(state), int(action), int(next_state)),
-                                            reward=float(reward), terminal=bool(terminal), stay_prob=stay))  # fmt: skip
+        decision = self.gate.step(observation)
         added = False
         if self._feeding:
             selected = self.n_modules - 1
@@ -195,7 +185,7 @@ class ModularAgent:
                 self._hand_over_held(selected)
                 self._hand_over_window(selected)
         if self.learning:
-            self.modules[selected].pending.append((int(state), int(action), int(next_state), float(reward), bool(terminal)))
+            self.modules[selected].pending.append(t)
         self._window.append((selected, len(self.modules[selected].pending) - 1))
         self.modules[selected].steps_selected += 1
         self.active = selected
@@ -266,11 +256,8 @@ class ModularAgent:
                 raise RuntimeError("save() between trials only: module has pending transitions")
             m.predictor.save(folder / f"module{i}.predictor")
             files[f"module{i}.predictor"] = file_sha256(folder / f"module{i}.predictor")
-            try:  # the planner's values too, so that a loaded agent acts exactly as it did
-                m.planner.save(folder / f"module{i}.planner")
+            if m.planner.save(folder / f"module{i}.planner"):  # its values: a loaded agent acts as it did
                 files[f"module{i}.planner"] = file_sha256(folder / f"module{i}.planner")
-            except NotImplementedError:
-                pass
         state = {
             "format": CHECKPOINT_FORMAT,
             "version": CHECKPOINT_VERSION,
@@ -377,7 +364,7 @@ class ModularAgent:
             m.predictor = predictor
             m.steps_selected, m.held = steps[i], held[i]
             if f"module{i}.planner" in files:
-                m.planner.load_state(folder / f"module{i}.planner")
+                m.planner.load(folder / f"module{i}.planner")
             elif m.predictor.n_transitions:
                 m.planner.plan(m.predictor.planning_model())
             modules.append(m)
@@ -397,7 +384,7 @@ class ModularAgent:
         self.modules, self.gate, self.active = modules, gate, active
         self.feed_left, self.feed_trials_left = feed_left, feed_trials_left
 
-    def _read_held(self, held: Any, n: int, bad: Any) -> list[list[list[tuple[int, int, int, float, bool]]]]:
+    def _read_held(self, held: Any, n: int, bad: Any) -> list[list[list[Transition]]]:
         """agent.json's held trials per module, checked: transitions of this environment."""
         S, A = self.n_states, self.n_actions
         if not isinstance(held, list) or len(held) != n:
@@ -418,7 +405,7 @@ class ModularAgent:
                               and isinstance(r, int | float) and not isinstance(r, bool))  # fmt: skip
                     if not ok:
                         raise bad(f"held.{i}.{j}", f"{str(t)[:60]} is not a transition (s, a, s', r, terminal)")
-                    rows.append((int(s), int(a), int(s2), float(r), bool(term)))
+                    rows.append(Transition(int(s), int(a), int(s2), float(r), bool(term)))
                 mod.append(rows)
             out.append(mod)
         return out

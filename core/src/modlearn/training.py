@@ -79,18 +79,32 @@ def run_length(seq: list[int]) -> list[list[int]]:
     return out
 
 
-def run_trial(
-    env: Environment, agent: ModularAgent, trial: int, opponent: str, seed: int, *, max_steps: int | None = None
-) -> dict[str, Any]:
-    """One trial: reset with the schedule's opponent, act, observe, update at the end."""
-    t0 = time.perf_counter()
-    state, info = env.reset(seed=derive_seed(seed, trial, 5), options={"opponent_policy": opponent})
+class Episode(NamedTuple):
+    """What one :func:`rollout` gave."""
+
+    outcome: Outcome
+    reward: float  #: the sum of the step rewards
+    steps: int
+    selected: list[int]  #: the module selected at each step
+    added_at: list[int]  #: the steps (1-based) at which a module was added
+    simulation_s: float  #: seconds spent in ``env.step``
+    gating_s: float  #: seconds spent in ``agent.observe`` (scoring, gate, storing)
+
+
+def rollout(
+    env: Environment, agent: ModularAgent, trial: int, opponent: str, reset_seed: int, *,
+    explore: bool = True, max_steps: int | None = None,
+) -> Episode:  # fmt: skip
+    """One trial of ``agent`` in ``env``: reset with the opponent, then act, step and observe
+    until the trial ends (or ``max_steps``, a truncation). The caller ends the trial
+    (:meth:`ModularAgent.end_trial`) if the agent learns."""
+    state, info = env.reset(seed=reset_seed, options={"opponent_policy": opponent})
     agent.begin_trial(trial, opponent)
     selected: list[int] = []
-    total_reward, steps, added, gate_time, sim_time = 0.0, 0, [], 0.0, 0.0
-    outcome = Outcome.NONE
+    added: list[int] = []
+    total_reward, steps, gate_time, sim_time = 0.0, 0, 0.0, 0.0
     while True:
-        action = agent.act(state)
+        action = agent.act(state, explore=explore)
         ts = time.perf_counter()
         nxt, reward, terminated, truncated, info = env.step(action)
         tg = time.perf_counter()
@@ -98,7 +112,7 @@ def run_trial(
         steps += 1
         if max_steps is not None and steps >= max_steps and not terminated:
             truncated = True
-        res = agent.observe(state, action, nxt, reward, terminated, opponent)
+        res = agent.observe(state, action, nxt, reward, terminated)
         gate_time += time.perf_counter() - tg
         if res.added_module:
             added.append(steps)
@@ -109,25 +123,33 @@ def run_trial(
             outcome = Outcome(info["outcome"]) if terminated or info["outcome"] else Outcome.TIMEOUT
             if not terminated and outcome is Outcome.NONE:
                 outcome = Outcome.TIMEOUT
-            break
+            return Episode(outcome, total_reward, steps, selected, added, sim_time, gate_time)
+
+
+def run_trial(
+    env: Environment, agent: ModularAgent, trial: int, opponent: str, seed: int, *, max_steps: int | None = None
+) -> dict[str, Any]:
+    """One trial: reset with the schedule's opponent, act, observe, update at the end."""
+    t0 = time.perf_counter()
+    ep = rollout(env, agent, trial, opponent, derive_seed(seed, trial, 5), max_steps=max_steps)
     before = {k: sum(m.seconds[k] for m in agent.modules) for k in ("update", "plan")}
     updated = agent.end_trial()
     after = {k: sum(m.seconds[k] for m in agent.modules) for k in ("update", "plan")}
     return {
         "trial": trial,
         "opponent": opponent,
-        "outcome": outcome.name.lower(),
-        "success": bool(outcome.is_success),
-        "reward": round(total_reward, 6),
-        "steps": steps,
+        "outcome": ep.outcome.name.lower(),
+        "success": bool(ep.outcome.is_success),
+        "reward": round(ep.reward, 6),
+        "steps": ep.steps,
         "modules": agent.n_modules,
-        "added_module_at_step": added,
-        "selected": run_length(selected),
+        "added_module_at_step": ep.added_at,
+        "selected": run_length(ep.selected),
         "updated_modules": updated,
         "seconds": {
             "total": round(time.perf_counter() - t0, 6),
-            "simulation": round(sim_time, 6),
-            "gating": round(gate_time, 6),
+            "simulation": round(ep.simulation_s, 6),
+            "gating": round(ep.gating_s, 6),
             "model_update": round(after["update"] - before["update"], 6),
             "planning": round(after["plan"] - before["plan"], 6),
         },
@@ -573,22 +595,12 @@ def evaluate(
     cfg = load_run_config(run_dir, plugins)
     env, agent, _ = build(cfg, plugins)
     done = read_checkpoint(run_dir, agent)
-    agent.learning = False
-    agent.feed_left = 0
+    agent.freeze()
     results = {}
     for policy in env.opponent_policies:
         wins = 0
         for t in range(trials):
-            state, _info = env.reset(seed=derive_seed(seed, t), options={"opponent_policy": policy})
-            agent.begin_trial(seed + t, policy)
-            while True:
-                action = agent.act(state, explore=not greedy)
-                nxt, reward, term, trunc, info = env.step(action)
-                agent.observe(state, action, nxt, reward, term, policy)
-                state = nxt
-                if term or trunc:
-                    break
-            wins += Outcome(info["outcome"]).is_success
+            wins += rollout(env, agent, seed + t, policy, derive_seed(seed, t), explore=not greedy).outcome.is_success
         lo, hi = wilson_interval(wins, trials)
         results[policy] = {"trials": trials, "success": wins / trials, "ci95": [lo, hi]}
     env.close()

@@ -92,21 +92,21 @@ def test_save_load_state(tmp_path):
     p.plan(pred.planning_model())
     p.save(tmp_path / "dp.npz")
     q = DPPlanner(DPPlanner.Config(gamma=0.95), n_states=S, n_actions=A)
-    q.load_state(tmp_path / "dp.npz")
+    q.load(tmp_path / "dp.npz")
     for s in range(S):
         np.testing.assert_array_equal(p.q_values(s), q.q_values(s))
     q.plan(pred.planning_model())  # warm from the loaded values: one sweep confirms convergence
     assert q.stats["sweeps"] == 1 and q.stats["converged"]
     (tmp_path / "junk.npz").write_bytes(b"junk")
     with pytest.raises(ValueError, match="junk.npz"):
-        q.load_state(tmp_path / "junk.npz")
+        q.load(tmp_path / "junk.npz")
     with pytest.raises(ValueError, match="dp.npz"):
-        DPPlanner(DPPlanner.Config(), n_states=S + 1, n_actions=A).load_state(tmp_path / "dp.npz")
+        DPPlanner(DPPlanner.Config(), n_states=S + 1, n_actions=A).load(tmp_path / "dp.npz")
 
 
 def test_a_file_of_the_older_format_is_refused_naming_file_and_version(tmp_path):
     old = tmp_path / "v1.npz"  # version 1 was an .npz of its own
     np.savez(old, V=np.zeros(S))
     with pytest.raises(ValueError, match=r"version 1 \(an .npz\), written by an older modlearn") as exc:
-        DPPlanner(DPPlanner.Config(), n_states=S, n_actions=A).load_state(old)
+        DPPlanner(DPPlanner.Config(), n_states=S, n_actions=A).load(old)
     assert str(old) in str(exc.value)

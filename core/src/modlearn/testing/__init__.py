@@ -11,6 +11,13 @@ The pytest plugin (installed with modlearn) adds the ``modlearn_plugins`` fixtur
 installed plugins plus the ones a test registers, for that test only.
 """
 
-from modlearn.testing.checks import check_environment, check_gate, check_planner, check_predictor, small_chain_model
+from modlearn.testing.checks import (
+    check_environment,
+    check_gate,
+    check_planner,
+    check_predictor,
+    gate_input,
+    small_chain_model,
+)
 
-__all__ = ["check_environment", "check_gate", "check_planner", "check_predictor", "small_chain_model"]
+__all__ = ["check_environment", "check_gate", "check_planner", "check_predictor", "gate_input", "small_chain_model"]

@@ -19,6 +19,7 @@ from modlearn.interfaces import (
     Planner,
     PlanningModel,
     Predictor,
+    Transition,
 )
 
 
@@ -168,6 +169,15 @@ def check_predictor(make: Callable[[], Predictor], *, n_states: int = 40, n_acti
     edges = slice(model.indptr[k], model.indptr[k + 1])
     if model.terminal[edges].any() or not np.isclose(model.prob[edges][model.next_state[edges] == 2].sum(), 1.0):
         raise _fail(pred, "a deterministic non-terminal transition must have probability 1 in the model")
+    for t in (Transition(1, 0, 2, 0.0, False), Transition(6, 2, 7, 1.0, True), Transition(3, 1, 3, 0.0, False),
+              Transition(0, 0, 5, 0.0, False)):  # fmt: skip
+        s, a, s2 = np.array([t.state]), np.array([t.action]), np.array([t.next_state])
+        want = (pred.transition_prob(s, a, s2, np.array([t.terminal]), np.array([t.reward]))[0], pred.visits(s, a)[0],
+                pred.novelty(s, a)[0], pred.transition_prob(s, a, s, np.array([False]))[0])  # fmt: skip
+        got = pred.score(t)
+        if len(got) != 4 or not np.allclose([float(x) for x in got], [float(x) for x in want], rtol=1e-9, atol=0):
+            raise _fail(pred, f"score({tuple(t)}) = {tuple(got)} must be (transition_prob, visits, novelty, "
+                              f"probability of no change) = {want}")  # fmt: skip
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "model.bin"
@@ -251,9 +261,40 @@ def check_planner(make: Callable[[], Planner], *, gamma: float | None = None) ->
     twin_picks = [twin.act(s) for s in range(5) for _ in range(20)]
     if picks != twin_picks:
         raise _fail(planner, "two planners with the same seed must act the same")
+    for p in (planner, twin):
+        p.reseed(123)
+    if [planner.act(s) for s in range(5) for _ in range(20)] != [twin.act(s) for s in range(5) for _ in range(20)]:
+        raise _fail(planner, "reseed(seed) must restart the generator: two reseeded planners act the same")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "planner"
+        if planner.save(path):
+            loaded = make()
+            loaded.load(path)
+            for s in range(5):
+                if not np.allclose(loaded.q_values(s), planner.q_values(s)):
+                    raise _fail(planner, "load(save()) must give the same Q values")
+        elif path.exists():
+            raise _fail(planner, "save() wrote a file but returned False (the learner would not keep it)")
 
 
 # --- gate ------------------------------------------------------------------------------------
+
+
+def gate_input(
+    prob: Any, visits: Any, *, transition: Transition | None = None, novelty: Any = None, stay_prob: Any = None
+) -> GateInput:
+    """A :class:`~modlearn.interfaces.GateInput` with every field set: the given per-module
+    ``prob`` and ``visits``; by default the transition 0 --0--> 1 (no reward, not terminal), each
+    module's novelty 1 / (visits + 1) (the :meth:`Predictor.novelty` default) and stay_prob 0."""
+    prob = np.asarray(prob, dtype=float)
+    visits = np.asarray(visits, dtype=float)
+    return GateInput(
+        transition=transition if transition is not None else Transition(0, 0, 1, 0.0, False),
+        prob=prob,
+        visits=visits,
+        novelty=np.asarray(novelty, dtype=float) if novelty is not None else 1.0 / (visits + 1.0),
+        stay_prob=np.asarray(stay_prob, dtype=float) if stay_prob is not None else np.zeros(len(prob)),
+    )
 
 
 def check_gate(make: Callable[[], Gate], *, steps: int = 60) -> None:
@@ -263,13 +304,23 @@ def check_gate(make: Callable[[], Gate], *, steps: int = 60) -> None:
         raise _fail(gate, "is not a modlearn.Gate")
     gate.add_module()
     gate.add_module()
+    if gate.n_modules != 2:
+        raise _fail(gate, "n_modules must count the modules added (call super().add_module())")
     gate.begin_trial()
+    gate.observe_truth(None)
     if gate.current() not in (0, 1):
         raise _fail(gate, "current() must be a module index")
     visits = np.array([50.0, 50.0])
+    novelty = np.array([0.02, 0.02])
+
+    def moves(k: int, p: Any, v: Any, nov: Any, *, end: bool = False) -> GateInput:
+        """Step k of a trial walking 0 -> 1 -> ... (the last one terminal if ``end``)."""
+        t = Transition(k % 20, k % 3, (k + 1) % 20, 1.0 if end else -0.002, end)
+        return gate_input(p, v, transition=t, novelty=nov, stay_prob=np.array([0.05, 0.05]))
+
     decision = None
-    for _ in range(steps):
-        decision = gate.step(GateInput(prob=np.array([0.02, 0.9]), visits=visits))
+    for k in range(steps):
+        decision = gate.step(moves(k, [0.02, 0.9], visits, novelty, end=k == steps - 1))
         if not isinstance(decision, GateDecision):
             raise _fail(gate, "step() must return a GateDecision")
     assert decision is not None
@@ -286,8 +337,9 @@ def check_gate(make: Callable[[], Gate], *, steps: int = 60) -> None:
     fired = False
     for _ in range(3):  # a gate may want the evidence of more than one trial
         gate.begin_trial()
-        for _ in range(steps):
-            fired |= gate.step(GateInput(prob=np.array([1e-4, 1e-4]), visits=visits)).all_bad
+        gate.observe_truth(None)
+        for k in range(steps):
+            fired |= gate.step(moves(k, [1e-4, 1e-4], visits, novelty)).all_bad
     if not fired:
         raise _fail(gate, "all_bad must become True when every experienced module predicts very badly "
                           "for three trials")  # fmt: skip
@@ -298,8 +350,9 @@ def check_gate(make: Callable[[], Gate], *, steps: int = 60) -> None:
     fired = False
     for _ in range(3):
         fresh.begin_trial()
-        for _ in range(steps):
-            fired |= fresh.step(GateInput(prob=np.array([1e-4, 1e-4]), visits=np.zeros(2))).all_bad
+        fresh.observe_truth(None)
+        for k in range(steps):
+            fired |= fresh.step(moves(k, [1e-4, 1e-4], np.zeros(2), np.ones(2))).all_bad
     if fired:
         raise _fail(gate, "transitions no module has seen (visits 0) are state novelty and must not set all_bad")
 

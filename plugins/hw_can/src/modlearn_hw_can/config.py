@@ -4,13 +4,12 @@ from __future__ import annotations
 
 from typing import Literal
 
-from modlearn import ComponentConfig
+from modlearn import ComponentConfig, StrictModel
 from modlearn.hardware import DriveLimits
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+_Strict = StrictModel  # modlearn's one strict config base: unknown keys rejected, frozen
 
 
 class KinematicsConfig(_Strict):

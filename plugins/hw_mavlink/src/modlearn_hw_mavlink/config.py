@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from modlearn import ComponentConfig
+from modlearn import ComponentConfig, StrictModel
 from modlearn.hardware import DriveLimits
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
 Firmware = Literal["ardupilot_rover", "px4"]
 Motion = Literal["rc_override", "manual_control", "guided_velocity"]
@@ -15,8 +15,7 @@ FaultAction = Literal["zero", "hold", "disarm", "hold_disarm"]
 CONNECTION_PREFIXES = ("udpout:", "udpin:", "udp:", "tcp:", "tcpin:", "/dev/", "COM")
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+_Strict = StrictModel  # modlearn's one strict config base: unknown keys rejected, frozen
 
 
 class LimitsConfig(DriveLimits):

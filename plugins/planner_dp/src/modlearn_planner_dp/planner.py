@@ -260,15 +260,16 @@ class DPPlanner(Planner):
 
     # --- files ----------------------------------------------------------------------------------
 
-    def save(self, path: Path) -> None:
+    def save(self, path: Path) -> bool:
         """One file in modlearn's array container (:func:`modlearn.io.write_arrays`, written
         atomically): V, the rows' Q, the per-state visits and the generator's state."""
         meta = {"n_states": self.n_states, "n_actions": self.n_actions, "gamma": self.gamma, "unknown": self.unknown,
                 "solved": self._solved, "rng": self.rng.bit_generator.state}  # fmt: skip
         write_arrays(path, FORMAT_NAME, FORMAT_VERSION, meta, {"V": self.V, "state_ptr": self._state_ptr,
                      "row_action": self._row_action, "qrow": self._qrow, "state_visits": self._state_visits})  # fmt: skip
+        return True
 
-    def load_state(self, path: Path) -> None:
+    def load(self, path: Path) -> None:
         path = Path(path)
 
         def bad(problem: str) -> FileFormatError:

@@ -1,0 +1,101 @@
+"""Gate ``fit``: section 3.3's selection, and a module is added when the trial's evidence shows
+every module wrong for the current situation (:class:`~modlearn.gates.evidence.TrialFit`).
+
+The selection is the ``paper`` gate's, log g_i = lambda sum_t p_i^t over the last T transitions,
+optionally over changes of state only (``state_changes``). In the passing task the held opening
+gives self-loops s -> s, and a self-loop says mostly how sharp a model's counts are, not which
+opponent acts: three self-loops of the opening's stop give the module with the most visits a
+lead that outweighs the one transition that shows the blocker's side. With ``state_changes`` a
+step that leaves the state unchanged adds nothing to the window, and a change s -> s' scores the
+probability that, when the state changes, it changes to s':
+p_i^t = P_i(s' | s, a) / (1 - P_i(s | s, a)) (:attr:`GateInput.stay_prob`).
+
+Section 3.4's "all gating signals are small" is decided per module by :class:`TrialFit`'s
+log-likelihood ratio (wrong : right) summed over the trial (the opponent keeps its policy within
+a trial): a module is added when every mature module is :meth:`TrialFit.wrong` at ``alarm_llr``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import Field
+
+from modlearn.gates.evidence import FitConfig, TrialFit
+from modlearn.gates.paper import SignalWindow, WindowConfig
+from modlearn.gates.state import field, flag, index, n_modules
+from modlearn.interfaces import Gate, GateDecision, GateInput
+
+
+class FitGateConfig(FitConfig, WindowConfig):
+    state_changes: bool = Field(
+        False,
+        description="p_i^t is the probability of a change of state: a step whose state stays the same (a held "
+        "action that changed nothing) is not a transition of its own, and a change from s to s' scores "
+        "P_i(s' | s, a) / (1 - P_i(s | s, a)); False scores every step, self-loops too",
+    )
+    alarm_llr: float = Field(
+        20.0, gt=0, description="log-likelihood ratio (wrong : right) over a trial at which a module is wrong"
+    )
+
+
+class FitGate(Gate):
+    """Section 3.3's selection with the trial-fit test of section 3.4 (see the module's doc)."""
+
+    kind: ClassVar[str] = "fit"
+    Config = FitGateConfig
+
+    def __init__(self, config: FitGateConfig | None = None, *, seed: int = 0, **_: Any) -> None:
+        super().__init__(config)
+        self._window = SignalWindow(self.config.window)
+        self._fit = TrialFit(self.config)
+        self._alarmed = False
+
+    def begin_trial(self) -> None:
+        self._fit.end_trial(learn=not self._alarmed)
+        self._window.steps.clear()
+        self._alarmed = False
+
+    def add_module(self) -> None:
+        super().add_module()
+        self._window.steps.clear()  # the new module has no history in the window
+        self._fit.add_module()
+
+    def in_doubt(self) -> np.ndarray | None:
+        return None if self._alarmed else self._fit.in_doubt()
+
+    def step(self, observation: GateInput) -> GateDecision:
+        c = self.config
+        p = np.asarray(observation.prob, dtype=float)
+        seen = np.asarray(observation.visits) >= c.min_visits
+        t = observation.transition
+        if not c.state_changes:
+            self._window.steps.append((p, seen))
+        elif t.next_state != t.state or t.terminal:
+            stay = np.asarray(observation.stay_prob, dtype=float)
+            self._window.steps.append((np.clip(p / np.maximum(1.0 - stay, 1e-12), 0.0, 1.0), seen))
+        log_g = self._window.log_g(c.lam, len(p))
+        self.selected = self._window.select(log_g, self.selected)
+        self._fit.note_selected(self.selected)
+        self._fit.llr(observation)
+        all_bad = bool(np.all(self._fit.mature()) and np.all(self._fit.wrong(c.alarm_llr)))
+        self._alarmed |= all_bad
+        return GateDecision(self.selected, all_bad, log_g)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"selected": self.selected, "n_modules": self.n_modules, "fit": self._fit.state_dict(),
+                "alarmed": self._alarmed, "window": self._window.state()}  # fmt: skip
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        n = n_modules(state, "")
+        selected = index(state, "selected", "", n)
+        alarmed = flag(state, "alarmed", "")
+        window = self._window.read(state, n)
+        fit = TrialFit(self.config)
+        for _ in range(n):
+            fit.add_module()
+        fit.load_state_dict(field(state, "fit", ""), n)
+        self.n_modules, self.selected, self._fit, self._alarmed = n, selected, fit, alarmed
+        self._window.steps.clear()
+        self._window.steps.extend(window)

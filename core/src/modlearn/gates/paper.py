@@ -1,0 +1,140 @@
+"""Gate ``paper``: the paper's own gate, section 3.3's selection and section 3.4's test as written.
+
+For each module i, over the last T transitions (eq. in section 3.3):
+
+    g_i = prod_{t=-T+1..0} exp(lambda p_i^t),     log g_i = lambda sum_t p_i^t,
+
+where p_i^t is module i's probability of transition t; the module with the largest g_i is
+selected (ties to the current module). Section 3.4 adds a module when "all gating signals g_i
+become small": here, when every module's mean p over the window's steps at (s, a) it knows is
+below ``signal_threshold`` (each module having seen ``min_evidence`` such steps in the trial and
+been selected in ``min_trials`` trials, section 4.2: a young model cannot be judged).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import Field
+
+from modlearn.gates.state import field, index, n_modules, numbers
+from modlearn.interfaces import ComponentConfig, Gate, GateDecision, GateInput
+
+
+class WindowConfig(ComponentConfig):
+    """Section 3.3's window, shared by the ``paper`` and ``fit`` gates."""
+
+    window: int = Field(10, ge=1, description="T: how many recent transitions the gate signal covers")
+    lam: float = Field(1.0, gt=0, description="lambda: the scale of each transition's probability")
+
+
+class SignalWindow:
+    """The last T steps' p_i^t and, per module, whether it knew the step's (s, a); the selection
+    argmax_i log g_i (section 3.3)."""
+
+    def __init__(self, size: int) -> None:
+        self.steps: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=size)
+
+    def log_g(self, lam: float, n: int) -> np.ndarray:
+        probs = np.stack([w[0] for w in self.steps]) if self.steps else np.zeros((1, n))
+        return lam * probs.sum(axis=0)  # g_i = prod_t exp(lambda p_i^t)
+
+    @staticmethod
+    def select(log_g: np.ndarray, current: int) -> int:
+        """argmax_i g_i, ties to the current module."""
+        return int(np.argmax(log_g)) if log_g[current] < float(log_g.max()) - 1e-12 else current
+
+    def state(self) -> list[list[list[Any]]]:
+        return [[p.tolist(), seen.tolist()] for p, seen in self.steps]
+
+    def read(self, state: Any, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The checked steps of :meth:`state` for ``n`` modules (``ValueError`` naming the field)."""
+        window = field(state, "window", "")
+        if not isinstance(window, list) or len(window) > (self.steps.maxlen or 0):
+            raise ValueError(f"window: expected a list of at most {self.steps.maxlen} steps")
+        steps = []
+        for j, w in enumerate(window):
+            cols = {"p": w[0], "seen": w[1]} if isinstance(w, list) and len(w) == 2 else {}
+            steps.append((numbers(cols, "p", f"window.{j}.", (n,)), numbers(cols, "seen", f"window.{j}.", (n,), "bool")))
+        return steps
+
+
+class PaperGateConfig(WindowConfig):
+    min_visits: int = Field(2, ge=1, description="a module knows (s, a) once it has seen it this often")
+    signal_threshold: float = Field(0.05, gt=0, lt=1, description="mean p below which g_i is small")
+    min_evidence: int = Field(5, ge=1, description="steps at known (s, a) each module needs in the trial before all_bad")
+    min_trials: int = Field(
+        50,
+        ge=0,
+        description="a module is judged only after it was the selected one in this many trials: a young "
+        "model has too few experiences to evaluate its fitness (paper, section 4.2)",
+    )
+
+
+class PaperGate(Gate):
+    """Section 3.3's selection and section 3.4's literal "all gating signals are small" test (see
+    the module's doc). In an aliased state space a right model often gives its observed
+    transitions only p ~ 0.3 and a wrong one not much less, so this test tells them apart poorly;
+    the ``fit`` gate keeps the selection and decides on the trial's evidence instead."""
+
+    kind: ClassVar[str] = "paper"
+    Config = PaperGateConfig
+
+    def __init__(self, config: PaperGateConfig | None = None, *, seed: int = 0, **_: Any) -> None:
+        super().__init__(config)
+        self._window = SignalWindow(self.config.window)
+        self._n_ev = np.zeros(0)  # per module: steps at known (s, a) in this trial
+        self._steps = np.zeros(0)  # per module: steps selected in this trial
+        self.trials_selected: list[int] = []  # per module: trials in which it was selected most
+
+    def begin_trial(self) -> None:
+        if self._steps.any():
+            self.trials_selected[int(np.argmax(self._steps))] += 1
+        self._window.steps.clear()
+        self._n_ev = np.zeros(self.n_modules)
+        self._steps = np.zeros(self.n_modules)
+
+    def add_module(self) -> None:
+        super().add_module()
+        self._window.steps.clear()  # the new module has no history in the window
+        self._n_ev = np.append(self._n_ev, 0.0)
+        self._steps = np.append(self._steps, 0.0)
+        self.trials_selected.append(0)
+
+    def step(self, observation: GateInput) -> GateDecision:
+        c = self.config
+        p = np.asarray(observation.prob, dtype=float)
+        seen = np.asarray(observation.visits) >= c.min_visits
+        self._window.steps.append((p, seen))
+        log_g = self._window.log_g(c.lam, len(p))
+        self.selected = self._window.select(log_g, self.selected)
+        self._steps[self.selected] += 1
+        probs = np.stack([w[0] for w in self._window.steps])
+        evidence = np.stack([w[1] for w in self._window.steps])
+        n_ev = evidence.sum(axis=0)
+        self._n_ev += seen
+        mean_seen = np.where(n_ev > 0, (probs * evidence).sum(axis=0) / np.maximum(n_ev, 1), 1.0)
+        all_bad = bool(
+            np.all(np.array(self.trials_selected) >= c.min_trials)
+            and np.all(self._n_ev >= c.min_evidence)
+            and np.all(mean_seen < c.signal_threshold)
+        )
+        return GateDecision(self.selected, all_bad, log_g)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"selected": self.selected, "n_modules": self.n_modules, "n_ev": self._n_ev.tolist(),
+                "steps": self._steps.tolist(), "trials_selected": list(self.trials_selected),
+                "window": self._window.state()}  # fmt: skip
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        n = n_modules(state, "")
+        selected = index(state, "selected", "", n)
+        n_ev, steps = numbers(state, "n_ev", "", (n,)), numbers(state, "steps", "", (n,))
+        trials = numbers(state, "trials_selected", "", (n,), "int").tolist()
+        window = self._window.read(state, n)
+        self.n_modules, self.selected, self._n_ev, self._steps, self.trials_selected = n, selected, n_ev, steps, trials
+        self._window.steps.clear()
+        self._window.steps.extend(window)
+

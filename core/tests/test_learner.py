@@ -1,0 +1,179 @@
+"""The learner's own behaviour (modlearn.learner.ModularAgent): what it gives the gate per step,
+the opening, trial-level assignment, doubtful trials held back, the hand-over to a new module,
+freeze(), and the rollout shared by training and evaluation."""
+
+import numpy as np
+import pytest
+import yaml
+from conftest import TOY_CONFIG
+from modlearn.config import validate_config
+from modlearn.interfaces import GateDecision, GateInput, Transition
+from modlearn.learner import ModularAgent, derive_seed
+from modlearn.training import rollout, run_length, run_trial
+from toys import ToyEnv
+
+
+def test_learner_gives_the_gate_each_module_s_probability_of_no_change(toy_registry):
+    seen = []
+    cfg = _toy_cfg(toy_registry)
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    step = agent.gate.step
+    agent.gate.step = lambda obs: seen.append(obs) or step(obs)
+    agent.begin_trial(0)
+    agent.observe(2, 0, 2, 0.0, False)
+    agent.observe(2, 0, 2, 0.0, False)
+    agent.observe(2, 0, 3, 0.0, False)
+    agent.end_trial()
+    agent.begin_trial(1)
+    agent.observe(2, 0, 4, 0.0, False)
+    p = agent.modules[0].predictor
+    expected = p.transition_prob(np.array([2]), np.array([0]), np.array([2]), np.array([False]))[0]
+    assert expected > 0 and seen[-1].stay_prob == pytest.approx([expected])
+    assert seen[0].stay_prob.shape == (1,)
+
+
+def _toy_cfg(registry, **agent):
+    data = yaml.safe_load(TOY_CONFIG)
+    data["agent"].update(agent)
+    return validate_config(data, registry)
+
+
+def test_trial_assignment_gives_the_whole_trial_to_the_final_module(toy_registry):
+    cfg = _toy_cfg(toy_registry, assign_experience="trial", gate={"kind": "bayes", "min_trials": 0})
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    agent.add_module()
+    agent.feed_left = agent.feed_trials_left = 0
+    agent.begin_trial(0)
+    agent.modules[0].pending.append(Transition(0, 1, 1, 0.0, False))
+    agent.modules[1].pending.append(Transition(1, 1, 2, 0.0, False))
+    agent.gate.selected = 1
+    assert agent.end_trial() == [1]
+    assert agent.modules[1].predictor.n_transitions == 2 and agent.modules[0].predictor.n_transitions == 0
+
+
+def test_opening_holds_its_action_until_the_state_changes(toy_registry):
+    cfg = _toy_cfg(toy_registry, opening={"action": 0, "max_steps": 3})
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    agent.modules[0].planner.config.__dict__["epsilon"] = 0.0
+    agent.modules[0].planner.q[2] = [0.0, 1.0]
+    agent.begin_trial(0)
+    assert agent.act(2) == 0
+    agent.observe(2, 0, 2, 0.0, False)  # nothing moved: still looking
+    assert agent.act(2) == 0
+    res = agent.observe(2, 0, 3, 0.0, False)  # the world changed: the gate has seen it, the module acts
+    assert res.selected == 0 and [p[:3] for p in agent.modules[0].pending] == [(2, 0, 2), (2, 0, 3)]
+    assert agent.act(2) == 1
+    agent.begin_trial(1)
+    for _ in range(3):  # at most max_steps
+        assert agent.act(2) == 0
+        agent.observe(2, 0, 2, 0.0, False)
+    assert agent.act(2) == 1
+
+
+def test_opening_action_outside_the_action_space_is_a_clear_error(toy_registry):
+    cfg = _toy_cfg(toy_registry, opening={"action": 5})
+    with pytest.raises(ValueError, match=r"agent.opening.action: 5 .*range\(2\)"):
+        ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+
+
+def test_doubtful_trials_are_held_back_until_a_trial_decides(toy_registry, tmp_path):
+    cfg = _toy_cfg(toy_registry, new_module={"feed_steps": 0, "feed_trials": 0, "hold_doubtful": 2})
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    model = agent.modules[0].predictor
+    doubt = [True]
+    agent.gate.in_doubt = lambda: np.array(doubt)
+
+    def trial(t, s):
+        agent.begin_trial(t)
+        agent.observe(s, 1, s + 1, 0.0, False)
+        return agent.end_trial()
+
+    assert trial(0, 0) == [] and model.n_transitions == 0  # in doubt: held
+    assert trial(1, 1) == [] and model.n_transitions == 0  # two held
+    assert trial(2, 2) == [0] and model.n_transitions == 1  # beyond two: the oldest goes in
+    agent.save(tmp_path)
+    again = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    again.load(tmp_path)
+    assert again.modules[0].held == agent.modules[0].held == [[(1, 1, 2, 0.0, False)], [(2, 1, 3, 0.0, False)]]
+    doubt[0] = False
+    assert trial(3, 3) == [0] and model.n_transitions == 4  # a trial that looks right lets them in
+    assert agent.modules[0].held == []
+
+
+@pytest.mark.parametrize("changes", [{"new_module": {"enabled": False, "hold_doubtful": 2}},
+                                     {"max_modules": 1, "new_module": {"hold_doubtful": 2}}])  # fmt: skip
+def test_nothing_is_held_when_no_module_can_be_added(toy_registry, changes):
+    agent = ModularAgent(_toy_cfg(toy_registry, **changes).agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    agent.gate.in_doubt = lambda: np.array([True])
+    agent.begin_trial(0)
+    agent.observe(0, 1, 1, 0.0, False)
+    assert agent.end_trial() == [0] and agent.modules[0].held == []
+
+
+def test_held_trials_go_to_the_module_that_is_added(toy_registry):
+    cfg = _toy_cfg(toy_registry, new_module={"feed_steps": 0, "feed_trials": 0, "hold_doubtful": 1})
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    agent.gate.in_doubt = lambda: np.array([True])
+    agent.begin_trial(0)
+    agent.observe(0, 1, 1, 0.0, False)
+    agent.end_trial()
+    agent.begin_trial(1)
+    agent.gate.step = lambda obs: GateDecision(0, True, None)
+    res = agent.observe(1, 0, 0, 0.0, False)
+    assert res.added_module and agent.n_modules == 2
+    agent.end_trial()
+    assert agent.modules[0].predictor.n_transitions == 0
+    assert agent.modules[1].predictor.n_transitions == 2  # the held trial and the alarming step
+
+
+def test_the_gate_gets_every_field_of_the_step_input_one_entry_per_module(toy_registry):
+    agent = ModularAgent(_toy_cfg(toy_registry).agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    agent.add_module()
+    seen = []
+    step = agent.gate.step
+    agent.gate.step = lambda obs: seen.append(obs) or step(obs)
+    agent.begin_trial(0)
+    agent.observe(1, 1, 2, 0.5, True)
+    (obs,) = seen
+    assert isinstance(obs, GateInput) and obs.transition == Transition(1, 1, 2, 0.5, True)
+    for name in ("prob", "visits", "novelty", "stay_prob"):
+        assert getattr(obs, name).shape == (2,), name
+    assert np.all(obs.novelty == 1.0) and np.all(obs.visits == 0)  # nothing seen yet
+    assert agent.modules[agent.active].pending == [Transition(1, 1, 2, 0.5, True)]  # stored as a named transition
+
+
+def test_the_hand_over_window_is_the_learner_s_own_setting(toy_registry):
+    """When a module is added, the last ``new_module.window`` transitions go to it, whatever the gate."""
+    for window in (1, 3):
+        cfg = _toy_cfg(toy_registry, new_module={"feed_steps": 0, "feed_trials": 0, "window": window},
+                       gate={"kind": "oracle"})  # fmt: skip
+        agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+        agent.begin_trial(0, "push")
+        for s in range(4):
+            agent.observe(s, 1, s + 1, 0.0, False)
+        agent.gate.step = lambda obs: GateDecision(0, True, np.zeros(1))
+        agent.observe(4, 1, 5, 0.0, False)  # every module is bad: a module is added
+        assert agent.n_modules == 2
+        assert len(agent.modules[1].pending) == window + 1  # the window's last steps and the alarming one
+        assert len(agent.modules[0].pending) == 4 - window
+
+
+def test_freeze_stops_learning_and_feeding(toy_registry):
+    agent = ModularAgent(_toy_cfg(toy_registry).agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    agent.feed_left = 7
+    agent.freeze()
+    agent.begin_trial(0)
+    agent.observe(0, 1, 1, 0.0, False)
+    assert agent.end_trial() == [] and agent.modules[0].predictor.n_transitions == 0 and agent.feed_left == 0
+
+
+def test_run_trial_is_the_rollout_plus_the_trial_s_end(toy_registry):
+    cfg = _toy_cfg(toy_registry)
+    agents = [ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=cfg.seed) for _ in range(2)]
+    envs = [ToyEnv(ToyEnv.Config(length=6)) for _ in range(2)]
+    rec = run_trial(envs[0], agents[0], 0, "push", cfg.seed, max_steps=4)
+    ep = rollout(envs[1], agents[1], 0, "push", derive_seed(cfg.seed, 0, 5), max_steps=4)
+    assert ep.steps <= 4 and len(ep.selected) == ep.steps
+    assert (rec["steps"], rec["selected"], rec["outcome"], rec["reward"]) == (
+        ep.steps, run_length(ep.selected), ep.outcome.name.lower(), round(ep.reward, 6))
+    assert agents[1].end_trial() == rec["updated_modules"]
