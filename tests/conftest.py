@@ -34,11 +34,11 @@ def sim_kick_rate(run_dir: Path, policy: str, trials: int = 6) -> float:
     kicked = 0
     for t in range(trials):
         s, _ = env.reset(seed=derive_seed(77, t), options={"opponent_policy": policy})
-        agent.begin_trial(10_000 + t)
+        agent.begin_trial(10_000 + t, policy)
         while True:
             a = agent.act(s)  # the learned policy, with its remaining exploration
             s2, r, term, trunc, info = env.step(a)
-            agent.observe(s, a, s2, r, term, policy)
+            agent.observe(s, a, s2, r, term)
             s = s2
             if term or trunc:
                 break
