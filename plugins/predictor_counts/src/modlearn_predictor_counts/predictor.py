@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from modlearn import ComponentConfig, PlanningModel, Predictor, transition_batch
+from modlearn import ComponentConfig, PlanningModel, Predictor, Score, Transition, transition_batch
 from modlearn.io import FileFormatError, read_arrays, write_arrays
 from pydantic import Field
 
@@ -312,6 +312,27 @@ class CountsPredictor(Predictor):
             k = si * A + ai
             out.append((single.get(k, 0) + 1.0) / (n_pair.get(k, 0) + 1.0))
         return np.array(out, dtype=float)
+
+    def score(self, t: Transition) -> Score:
+        """The gate's view of one transition in one pass over the tables: :meth:`transition_prob`
+        with its reward, :meth:`visits`, :meth:`novelty` and the probability of no change
+        P(s, not terminal | s, a), computed exactly as those methods do."""
+        k = int(t.state) * self.n_actions + int(t.action)
+        n = self._n_pair.get(k, 0)
+        novelty = (self._n_single.get(k, 0) + 1.0) / (n + 1.0)
+        if n == 0:
+            return Score(self._p_unseen, 0.0, novelty, self._p_unseen)
+        base = k * self.n_states
+        e = (base + int(t.next_state)) * 2 + int(bool(t.terminal))
+        ne = self._n_edge.get(e, 0)
+        p = self._smooth(ne, n)
+        if ne > 0:  # times how usual the reward is on that edge (see transition_prob)
+            s1, s2 = self._reward_moments.get(e, (0.0, 0.0))
+            mean = s1 / ne
+            sd = math.sqrt(max(0.0, s2 / ne - mean * mean) + self.config.reward_scale**2)
+            p *= max(math.erfc(abs(float(t.reward) - mean) / (sd * math.sqrt(2.0))), 0.5 / (ne + 1.0))
+        stay = self._smooth(self._n_edge.get((base + int(t.state)) * 2, 0), n)
+        return Score(float(p), float(n), float(novelty), float(stay))
 
     # --- the planner's view ---------------------------------------------------------------------
 
