@@ -30,7 +30,7 @@ def sim_kick_rate(run_dir: Path, policy: str, trials: int = 6) -> float:
     plugins = get_plugins()
     env, agent, _ = build(load_run_config(run_dir, plugins), plugins)
     read_checkpoint(run_dir, agent)
-    agent.learning, agent.feed_left = False, 0
+    agent.freeze()
     kicked = 0
     for t in range(trials):
         s, _ = env.reset(seed=derive_seed(77, t), options={"opponent_policy": policy})
