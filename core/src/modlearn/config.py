@@ -72,6 +72,12 @@ class OpeningConfig(StrictModel):
     max_steps: int = Field(
         6, ge=1, description="the opening ends at the first step that changes the state, or after this many"
     )
+    min_modules: int = Field(
+        1,
+        ge=1,
+        description="the opening is held only while the agent has at least this many modules (2: only once "
+        "there is a choice for the gate to make before a module acts)",
+    )
 
 
 class RunConfig(StrictModel):

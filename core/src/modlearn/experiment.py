@@ -57,6 +57,30 @@ def _no_schedule(base: dict[str, Any]) -> dict[str, Any]:
     return {"schedule": [stage]}
 
 
+def _robust(base: dict[str, Any]) -> dict[str, Any]:
+    """Planner ``dp_robust`` with return-corrected values (``return_weight`` 1) in place of the
+    base's planner, keeping the base's planner settings (docs/results-base-learner.md)."""
+    planner = base.get("agent", {}).get("planner", {})
+    return {"agent": {"planner": {**planner, "kind": "dp_robust", "return_weight": 1.0}}}
+
+
+#: the ``*_robust_noopening`` conditions' gate: the new-module test also finds a module wrong after
+#: a run of failed trials where it used to succeed (the trial-fit evidence's ``outcome_alarm``, at
+#: the ``fit`` gate's own ``alarm_llr``)
+OUTCOME_RUN = {"agent": {"gate": {"outcome_alarm": 20.0}}}
+
+
+def _robust_noopening(base: dict[str, Any]) -> dict[str, Any]:
+    """Return-corrected values (:func:`_robust`), no opening (:data:`NO_OPENING`), the outcome run."""
+    return _merge(_merge(_robust(base), NO_OPENING), OUTCOME_RUN)
+
+
+def _robust_open2(base: dict[str, Any]) -> dict[str, Any]:
+    """:func:`_robust_noopening` with the base's opening held only once the agent has two modules."""
+    opening = base.get("agent", {}).get("opening", {})
+    return _merge(_robust_noopening(base), {"agent": {"opening": {**opening, "min_modules": 2}}})
+
+
 #: Fig. 7's conditions as changes to the base config (``None`` = the schedule is replaced).
 FIG7_CONDITIONS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "multi_sched": lambda base: {},
@@ -74,6 +98,22 @@ FIG7_CONDITIONS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "multi_sched_selfloops": lambda base: {"agent": {"gate": {"state_changes": False}}},
     "multi_sched_bayes": _bayes,
     "multi_nosched_bayes": lambda base: _merge(_no_schedule(base), _bayes(base)),
+    "multi_sched_robust": _robust,
+    "mono_sched_robust": lambda base: _merge(_robust(base), MONO),
+    "oracle_sched_robust": lambda base: _merge(_robust(base), ORACLE),
+    "multi_nosched_robust": lambda base: _merge(_no_schedule(base), _robust(base)),
+    "multi_sched_bayes_robust": lambda base: _merge(_robust(base), _bayes(base)),
+    "multi_nosched_bayes_robust": lambda base: _merge(_merge(_no_schedule(base), _robust(base)), _bayes(base)),
+    "multi_sched_robust_noopening": _robust_noopening,
+    "mono_sched_robust_noopening": lambda base: _merge(_robust_noopening(base), MONO),
+    "oracle_sched_robust_noopening": lambda base: _merge(_robust_noopening(base), ORACLE),
+    "multi_sched_robust_open2": _robust_open2,
+    "oracle_sched_robust_open2": lambda base: _merge(_robust_open2(base), ORACLE),
+    "multi_nosched_robust_open2": lambda base: _merge(_no_schedule(base), _robust_open2(base)),
+    "oracle_step_sched_robust_noopening": lambda base: _merge(
+        _robust_noopening(base), {"agent": {"gate": {"kind": "oracle_step"}}}
+    ),
+    "multi_nosched_robust_noopening": lambda base: _merge(_no_schedule(base), _robust_noopening(base)),
 }
 
 
@@ -516,4 +556,79 @@ def fig7(base: dict[str, Any], out: Path, *, seeds: int, conditions: list[str], 
             on_done(res)
     results, signum = run_jobs(todo, workers=workers, executor=executor, on_done=on_done)
     summary = write_summary(out, base, record["conditions"])
+    return ExperimentResult(summary, skipped + results, signum)
+
+
+def schedule_policies(schedule: list[dict[str, Any]]) -> list[str]:
+    """The opponent policies a schedule names, in order of first appearance."""
+    return list(_no_schedule({"schedule": schedule})["schedule"][0].get("choices") or [])
+
+
+def base_learner(base: dict[str, Any], out: Path, *, seeds: int, first_seed: int = 0, opponents: list[str] | None = None,
+                 trials: int = 250, window: int = 100, threshold: float = 0.9, workers: int = 1,
+                 executor: str = "local", on_done: Callable[[JobResult], None] | None = None) -> ExperimentResult:  # fmt: skip
+    """The base learner: one module (the base config with ``max_modules`` 1 and no new modules)
+    against each opponent policy alone, ``trials`` trials per (seed, opponent) run. A run *learns*
+    when its success over its last ``window`` trials is at least ``threshold``; writes
+    ``out/summary.json`` with every run's success and the fraction of runs that learn (95% Wilson
+    interval), overall and per opponent. Never destructive: a finished run of the same config is
+    kept and skipped, an unfinished one resumed, one of another config refused. The summary is
+    written (and returned) once every run finished; else it is empty and ``signum`` says why."""
+    from modlearn.analysis import wilson_interval
+
+    if not 0 < window <= trials:
+        raise ValueError(f"window {window} must be in 1..trials ({trials})")
+    if seeds < 1:
+        raise ValueError(f"seeds: {seeds}; at least 1")
+    opponents = list(opponents or schedule_policies(base["schedule"]))
+    plugins = get_plugins()
+    jobs, runs, skipped = [], [], []
+    for opp in opponents:
+        for seed in range(first_seed, first_seed + seeds):
+            data = _merge(base, MONO)
+            data.update({"seed": seed, "name": f"base_{opp}", "output_dir": str(out),
+                         "schedule": [{"trials": trials, "opponent": opp}]})  # fmt: skip
+            resolved = _resolved(data, plugins, f"base learner against {opp}")
+            run_dir = out / opp / f"seed{seed}"
+            if (run_dir / CONFIG).exists() and _run_config(run_dir, plugins) != resolved:
+                raise ConfigError(f"{run_dir} was run with another config: use another --out")
+            runs.append((seed, opp, run_dir))
+            if trials_done(run_dir) == trials:
+                skipped.append(JobResult(str(run_dir), "finished", trials))
+            else:
+                jobs.append((data, str(run_dir)))
+    out.mkdir(parents=True, exist_ok=True)
+    for res in skipped:
+        if on_done:
+            on_done(res)
+    results, signum = run_jobs(jobs, workers=workers, executor=executor, on_done=on_done)
+    if signum is not None or any(r.status != "finished" for r in results):
+        return ExperimentResult({}, skipped + results, signum)
+    first = trials - window
+    per_run = []
+    for seed, opp, run_dir in runs:
+        recs = [r for r in read_metrics(run_dir) if first <= r["trial"] < trials]
+        success = sum(r["success"] for r in recs) / len(recs)
+        per_run.append({"seed": seed, "opponent": opp, "success": success, "learned": success >= threshold,
+                        "run_dir": str(run_dir)})  # fmt: skip
+
+    def fraction(rows: list[dict[str, Any]]) -> dict[str, Any]:
+        k = sum(r["learned"] for r in rows)
+        lo, hi = wilson_interval(k, len(rows))
+        return {"runs": len(rows), "learned": k, "fraction": k / len(rows), "fraction_ci95": [lo, hi],
+                "success_mean": float(np.mean([r["success"] for r in rows]))}  # fmt: skip
+
+    summary = {
+        "seeds": seeds,
+        "first_seed": first_seed,
+        "trials": trials,
+        "window": [first, trials - 1],
+        "threshold": threshold,
+        "base_config": base,
+        "all": fraction(per_run),
+        "per_opponent": {o: fraction([r for r in per_run if r["opponent"] == o]) for o in opponents},
+        "runs": per_run,
+    }
+    with atomic_write(out / "summary.json") as fh:
+        fh.write(json.dumps(summary, indent=2).encode("utf-8"))
     return ExperimentResult(summary, skipped + results, signum)

@@ -328,6 +328,13 @@ class Planner(Component, ABC):
         """Restart the generator behind exploration and tie-breaking from ``seed``. The learner
         calls it at each trial start so that a resumed run acts exactly like an uninterrupted one."""
 
+    def begin_trial(self) -> None:
+        """A trial starts (optional, default: nothing; the learner calls it for every module)."""
+
+    def observe(self, transition: Transition) -> None:
+        """A transition of the current trial that the module was selected for, while learning
+        (optional, default: nothing; for planners that use a trial's own evidence)."""
+
     def save(self, path: Path) -> bool:
         """Write what :meth:`plan` computed (values, the generator's state) to ``path`` (one file,
         written atomically) and return True, so that a loaded agent acts exactly as it did.

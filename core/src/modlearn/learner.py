@@ -137,9 +137,11 @@ class ModularAgent:
         self.gate.observe_truth(opponent)
         self._window.clear()
         self._added_in_trial = False
-        self.opening_left = self.cfg.opening.max_steps if self.cfg.opening.action is not None else 0
+        op = self.cfg.opening
+        self.opening_left = op.max_steps if op.action is not None and self.n_modules >= op.min_modules else 0
         for i, m in enumerate(self.modules):
             m.planner.reseed(derive_seed(self.seed, trial, i, 3))
+            m.planner.begin_trial()
         self._feed_trial = self.feed_trials_left > 0 and self.learning
         if self._feed_trial:
             self.feed_trials_left -= 1
@@ -186,6 +188,7 @@ class ModularAgent:
                 self._hand_over_window(selected)
         if self.learning:
             self.modules[selected].pending.append(t)
+            self.modules[selected].planner.observe(t)
         self._window.append((selected, len(self.modules[selected].pending) - 1))
         self.modules[selected].steps_selected += 1
         self.active = selected

@@ -45,6 +45,13 @@ class FitConfig(ComponentConfig):
         description="a module is judged only after it was the selected one in this many trials: a young "
         "model has too few experiences to evaluate its fitness (paper, section 4.2)",
     )
+    outcome_alarm: float | None = Field(
+        None,
+        gt=0,
+        description="None: off. Else a CUSUM (Page 1954) per module over its trials' ends (the outcome evidence "
+        "of the module that acted most, rho against rho (1 - outcome_drop)); a mature module whose sum passes "
+        "this is wrong too: a run of failed trials where it used to succeed, however short the trials",
+    )
 
 
 class TrialFit:
@@ -83,6 +90,8 @@ class TrialFit:
         self._prev_leaned = np.zeros(0, bool)  # per module: the previous trial leaned wrong
         self._steps_selected = np.zeros(0)
         self._novel_seen: set[tuple[int, int, int]] = set()
+        self.outcome_cusum = np.zeros(0)  # per module: max(0, sum) of the outcome LLR over its past trials
+        self._outcome_llr = np.zeros(0)  # per module: this trial's outcome LLR
 
     @property
     def n_modules(self) -> int:
@@ -99,6 +108,9 @@ class TrialFit:
         self.total = np.append(self.total, 0.0)
         self._prev_leaned = np.append(self._prev_leaned, False)
         self._steps_selected = np.append(self._steps_selected, 0)
+        # a module was added: the outcome runs that called for it are spent
+        self.outcome_cusum = np.zeros(self.n_modules)
+        self._outcome_llr = np.zeros(self.n_modules)
 
     def evidence(self) -> np.ndarray:
         """Per module, the LLR (wrong : right) of this trial so far."""
@@ -107,8 +119,17 @@ class TrialFit:
     def wrong(self, threshold: float) -> np.ndarray:
         """Modules shown to be wrong: the accumulated LLR (:meth:`evidence`) passes ``threshold``,
         the trials before this one already leaned that way (a single odd trial is not a new
-        situation), and this trial's known pairs alone agree (:meth:`condemned`)."""
-        return (self.evidence() > threshold) & self._prev_leaned & self.condemned()
+        situation), and this trial's known pairs alone agree (:meth:`condemned`); or, with
+        ``outcome_alarm``, the outcome run passes it (:meth:`outcome_wrong`)."""
+        fit = (self.evidence() > threshold) & self._prev_leaned & self.condemned()
+        return fit | self.outcome_wrong()
+
+    def outcome_wrong(self) -> np.ndarray:
+        """Mature modules whose outcome CUSUM, with this trial's end, passes ``outcome_alarm``
+        (none while it is off)."""
+        if self.c.outcome_alarm is None:
+            return np.zeros(self.n_modules, bool)
+        return (self.outcome_cusum + self._outcome_llr > self.c.outcome_alarm) & self.mature()
 
     def condemned(self) -> np.ndarray:
         """Modules for which the known pairs of this trial themselves say "wrong" (see class doc)."""
@@ -132,6 +153,10 @@ class TrialFit:
             # a young module learns from every trial; a mature one only from trials that looked
             # right to it, so that a new situation does not become its norm
             looked_right = self.trials_selected[i] <= self.c.min_trials or self.total[i] <= self.c.learn_below
+            if self.c.outcome_alarm is not None and self.mature()[i]:
+                # CUSUM of the trials' ends; while a run of bad ends lasts, they do not become the norm
+                self.outcome_cusum[i] = max(0.0, self.outcome_cusum[i] + self._outcome_llr[i])
+                looked_right &= self.outcome_cusum[i] <= 0.0
             if learn and looked_right and steps >= 5:
                 self.n_learned[i] += 1
                 rate = max(self.c.baseline_rate, 1.0 / self.n_learned[i])  # running mean, then EMA
@@ -147,6 +172,7 @@ class TrialFit:
         self._steps_selected[:] = 0
         self._novel_seen.clear()
         self._final = None
+        self._outcome_llr[:] = 0
 
     def note_selected(self, i: int) -> None:
         self._steps_selected[i] += 1
@@ -186,19 +212,27 @@ class TrialFit:
             rho = float(np.clip(self.outcome[i], 0.02, 0.98))
             rho_w = rho * (1 - c.outcome_drop)
             r = self._final
-            out[i] += r * np.log(rho_w / rho) + (1 - r) * np.log((1 - rho_w) / (1 - rho))
+            end = r * np.log(rho_w / rho) + (1 - r) * np.log((1 - rho_w) / (1 - rho))
+            out[i] += end
+            self._outcome_llr[i] = end
         self.total += out
         self._counts += np.stack([counted, counted & known, counted & novel], axis=1)
         return out
 
     def state_dict(self) -> dict[str, Any]:
-        return {"coverage": self.coverage, "novelty": self.novelty, "outcome": self.outcome, "n_learned": self.n_learned,
+        """The evidence's state; with ``outcome_alarm`` also the outcome run (``outcome_cusum``, and
+        the open trial's ``outcome_llr``), which is absent while it is off."""
+        state = {"coverage": self.coverage, "novelty": self.novelty, "outcome": self.outcome, "n_learned": self.n_learned,
                 "trials_selected": self.trials_selected,
                 "prev_leaned": self._prev_leaned.tolist(),
                 # the trial that ended last: it is closed (end_trial) when the next one begins
                 "open_trial": {"counts": self._counts.tolist(), "known_llr": self._known_llr.tolist(),
                                "total": self.total.tolist(), "steps_selected": self._steps_selected.tolist(),
                                "final": self._final, "novel_seen": sorted(list(t) for t in self._novel_seen)}}  # fmt: skip
+        if self.c.outcome_alarm is not None:
+            state["outcome_cusum"] = self.outcome_cusum.tolist()
+            state["open_trial"]["outcome_llr"] = self._outcome_llr.tolist()
+        return state
 
     def load_state_dict(self, state: dict[str, Any], n_modules: int, where: str = "fit.") -> None:
         """Restore :meth:`state_dict` for ``n_modules`` modules; a missing or ill-shaped field
@@ -220,9 +254,13 @@ class TrialFit:
             for t in seen
         ):
             raise ValueError(f"{ow}novel_seen: expected a list of [state, action, next state]")
+        cusum, outcome_llr = np.zeros(n), np.zeros(n)
+        if self.c.outcome_alarm is not None:
+            cusum, outcome_llr = numbers(state, "outcome_cusum", where, (n,)), numbers(o, "outcome_llr", ow, (n,))
         for key, value in {**vecs, **ints}.items():
             setattr(self, key, value)
         self._prev_leaned = prev
         self._counts, self._known_llr, self.total, self._steps_selected = counts, known_llr, total, steps
         self._final = None if final is None else float(final)
         self._novel_seen = {(int(a), int(b), int(c)) for a, b, c in seen}
+        self.outcome_cusum, self._outcome_llr = cusum, outcome_llr

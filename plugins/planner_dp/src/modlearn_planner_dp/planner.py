@@ -20,8 +20,9 @@ slower on uniformly random successors, where a change reaches every state (see R
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 from modlearn import ComponentConfig, Planner, PlanningModel
@@ -260,23 +261,39 @@ class DPPlanner(Planner):
 
     # --- files ----------------------------------------------------------------------------------
 
+    #: the container's format name and version (a subclass that saves more has its own)
+    format_name: ClassVar[str] = FORMAT_NAME
+    format_version: ClassVar[int] = FORMAT_VERSION
+    #: version 1 files, before the container (``read_arrays``' ``older``)
+    older_formats: ClassVar[dict[bytes, str]] = {b"PK\x03\x04": "version 1 (an .npz)"}
+
+    def _extra_arrays(self) -> dict[str, np.ndarray]:
+        """Arrays a subclass saves besides ``dp``'s (default: none)."""
+        return {}
+
+    def _read_extra(self, arrays: dict[str, np.ndarray], bad: Callable[[str], FileFormatError]) -> Callable[[], None]:
+        """Check a subclass' arrays of a loaded file (raise ``bad(problem)``) and return what
+        sets them, called once the whole file passed (default: none to check)."""
+        return lambda: None
+
     def save(self, path: Path) -> bool:
         """One file in modlearn's array container (:func:`modlearn.io.write_arrays`, written
         atomically): V, the rows' Q, the per-state visits and the generator's state."""
         meta = {"n_states": self.n_states, "n_actions": self.n_actions, "gamma": self.gamma, "unknown": self.unknown,
                 "solved": self._solved, "rng": self.rng.bit_generator.state}  # fmt: skip
-        write_arrays(path, FORMAT_NAME, FORMAT_VERSION, meta, {"V": self.V, "state_ptr": self._state_ptr,
-                     "row_action": self._row_action, "qrow": self._qrow, "state_visits": self._state_visits})  # fmt: skip
+        write_arrays(path, self.format_name, self.format_version, meta, {"V": self.V, "state_ptr": self._state_ptr,
+                     "row_action": self._row_action, "qrow": self._qrow, "state_visits": self._state_visits,
+                     **self._extra_arrays()})  # fmt: skip
         return True
 
     def load(self, path: Path) -> None:
         path = Path(path)
 
         def bad(problem: str) -> FileFormatError:
-            return FileFormatError(f"{path}: not a readable dp planner file: {problem}")
+            return FileFormatError(f"{path}: not a readable {self.kind} planner file: {problem}")
 
-        meta, arrays = read_arrays(path, FORMAT_NAME, FORMAT_VERSION, older={b"PK\x03\x04": "version 1 (an .npz)"})
-        names = {"V", "state_ptr", "row_action", "qrow", "state_visits"}
+        meta, arrays = read_arrays(path, self.format_name, self.format_version, older=self.older_formats)
+        names = {"V", "state_ptr", "row_action", "qrow", "state_visits", *self._extra_arrays()}
         if set(arrays) != names:
             raise bad(f"arrays {sorted(arrays)} are not {sorted(names)}")
         try:
@@ -304,5 +321,7 @@ class DPPlanner(Planner):
             generator.bit_generator.state = rng
         except (TypeError, ValueError, KeyError) as exc:
             raise bad(f"the generator's state is not valid ({exc})") from None
+        set_extra = self._read_extra(dict(arrays), bad)
+        set_extra()
         self.V, self._state_ptr, self._row_action, self._qrow, self._state_visits = V, sp, ra, q, visits
         self._solved, self.rng = solved, generator

@@ -6,5 +6,7 @@ from modlearn import hookimpl
 @hookimpl
 def modlearn_register_components(registry):
     from modlearn_planner_dp.planner import DPPlanner
+    from modlearn_planner_dp.robust import RobustDPPlanner
 
     registry.add(DPPlanner)
+    registry.add(RobustDPPlanner)

@@ -1,0 +1,240 @@
+"""Planner ``dp_robust``: eq. 3 like ``dp``, with four optional mechanisms against what makes a
+count model's greedy policy unreliable in an aliased state space (all off by default, which is
+exactly ``dp``):
+
+* ``posterior: true``, posterior sampling (PSRL; Osband, Russo and Van Roy 2013, "(More) efficient
+  reinforcement learning via posterior sampling"): each ``plan`` solves eq. 3 on a model drawn
+  from the Dirichlet posterior of every known pair's successors, P(.|s,a) ~ Dir(n(s,a,.) +
+  prior), the prior's ``prior_mass`` going to an outcome never seen (worth ``unknown_value``).
+  One draw per plan, i.e. per trial: the policy is greedy on the draw for the whole trial.
+* ``bonus: beta``, count-based optimism that decays with evidence (MBIE-EB; Strehl and Littman
+  2008, "An analysis of model-based interval estimation for Markov decision processes"): the
+  reward of a known pair is R(s,a) + beta / sqrt(n(s,a)).
+* ``trial_memory: true``, the trial's own transitions as evidence against the model's "fresh
+  draw": the count model treats each return to a state as an independent draw, while in the
+  world the hidden state (velocities, the ball's place within a cell) repeats. Within a trial, a
+  pair already tried in it is taken to do again what it did (its last outcome in the trial), and
+  the values of the trial's states are re-solved on that (a small value iteration over the states
+  of the trial, the model's V elsewhere). A loop the trial has gone round is then worth its step
+  costs, not the pass the model believes is near.
+* ``return_weight: k``, model values corrected with observed returns: each pair's returns G
+  (the discounted rewards that followed its first visit in a trial, to the trial's end) enter eq.
+  3 as one more, terminal, outcome of weight m / (m + k) (m the pair's trials) and reward the mean
+  return, the model's outcomes keeping the rest:
+  Q(s,a) = (1 - w) sum_s' P [R + gamma V(s')] + w mean(G). A path that only the model believes
+  in (aliased states joined by single observations) loses its value to what actually followed it.
+
+The learner tells a planner what happens in a trial through :meth:`begin_trial` and
+:meth:`observe` (optional :class:`modlearn.Planner` methods; ``dp`` ignores them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import ClassVar
+
+import numpy as np
+from modlearn import PlanningModel, Transition
+from modlearn.io import FileFormatError
+from pydantic import Field
+
+from modlearn_planner_dp.planner import DPPlanner
+
+
+def with_outcome(model: PlanningModel, weight: np.ndarray, value: np.ndarray) -> PlanningModel:
+    """``model`` with one more terminal edge per row, of probability ``weight[k]`` and reward
+    ``value[k]``; the row's other edges keep 1 - weight[k] of their probability."""
+    K = model.n_rows
+    deg = np.diff(model.indptr)
+    indptr = np.zeros(K + 1, np.int64)
+    np.cumsum(deg + 1, out=indptr[1:])
+    E = int(indptr[-1])
+    extra = indptr[1:] - 1  # the new edge is each row's last
+    old = np.ones(E, bool)
+    old[extra] = False
+    keep = np.repeat(1.0 - weight, deg)
+    next_state = np.empty(E, np.int64)
+    prob = np.empty(E, np.float64)
+    reward = np.empty(E, np.float64)
+    terminal = np.empty(E, np.bool_)
+    next_state[old], next_state[extra] = model.next_state, model.row_state
+    prob[old], prob[extra] = model.prob * keep, weight
+    reward[old], reward[extra] = model.reward, value
+    terminal[old], terminal[extra] = model.terminal, True
+    return PlanningModel(model.n_states, model.n_actions, model.row_state, model.row_action, indptr, next_state,
+                         prob, reward, terminal, row_visits=model.row_visits)  # fmt: skip
+
+
+def edge_counts(model: PlanningModel) -> np.ndarray:
+    """n(s,a,s') of each edge: eq. 1's probability times the row's visits (``row_visits``)."""
+    if model.row_visits is None:
+        raise ValueError("dp_robust: posterior and bonus need the model's row_visits (the counts)")
+    return np.rint(model.prob * np.repeat(np.asarray(model.row_visits, np.float64), np.diff(model.indptr)))
+
+
+def sample_posterior(model: PlanningModel, prior_mass: float, unknown: float, rng: np.random.Generator) -> PlanningModel:
+    """One model drawn from the Dirichlet posterior of each row: Dir(n(s,a,s'_1), ..., n(s,a,s'_d),
+    prior_mass), the last component an outcome never seen, worth ``unknown`` (a terminal edge).
+    Drawn as normalised Gamma variates (a Dirichlet's definition)."""
+    counts = edge_counts(model)
+    g = rng.gamma(np.maximum(counts, 1e-12))
+    g_new = rng.gamma(prior_mass, size=model.n_rows)
+    row = np.repeat(np.arange(model.n_rows), np.diff(model.indptr))
+    total = np.bincount(row, weights=g, minlength=model.n_rows) + g_new
+    w_new = g_new / total
+    sampled = PlanningModel(model.n_states, model.n_actions, model.row_state, model.row_action, model.indptr,
+                            model.next_state, g / total[row] / np.maximum(1.0 - w_new[row], 1e-300), model.reward,
+                            model.terminal, row_visits=model.row_visits)  # fmt: skip
+    return with_outcome(sampled, w_new, np.full(model.n_rows, unknown))
+
+
+def exploration_bonus(visits: np.ndarray, beta: float) -> np.ndarray:
+    """MBIE-EB's bonus beta / sqrt(n(s,a)) (Strehl and Littman 2008, eq. 8's form)."""
+    return beta / np.sqrt(np.maximum(np.asarray(visits, np.float64), 1.0))
+
+
+class RobustDPPlanner(DPPlanner):
+    """Planner ``dp_robust``: ``dp`` plus posterior sampling, an exploration bonus, the trial's
+    memory and return-corrected values (see the module docstring)."""
+
+    kind = "dp_robust"
+
+    class Config(DPPlanner.Config):
+        posterior: bool = Field(False, description="plan on a model drawn from the Dirichlet posterior (PSRL)")
+        prior_mass: float = Field(1.0, gt=0, description="posterior: the prior's pseudo-count of an outcome never seen")
+        bonus: float = Field(0.0, ge=0, description="MBIE-EB: beta of the reward bonus beta / sqrt(n(s, a))")
+        trial_memory: bool = Field(False, description="a pair tried in this trial does again what it did")
+        return_weight: float = Field(
+            0.0, ge=0, description="k > 0: observed returns weigh m / (m + k) in Q (m the pair's trials); 0: off"
+        )
+        memory_sweeps: int = Field(200, ge=1, description="trial_memory: cap on the small value iteration's sweeps")
+
+    def __init__(self, config=None, *, n_states: int, n_actions: int, seed: int = 0) -> None:
+        super().__init__(config, n_states=n_states, n_actions=n_actions, seed=seed)
+        self._trial: list[tuple[int, int, int, float, bool]] = []
+        self._folded = True
+        self._ret_n: dict[int, int] = {}  # pair key s*A+a -> trials with a return
+        self._ret_sum: dict[int, float] = {}
+        self._memory: dict[tuple[int, int], tuple[int, float, bool]] = {}
+        self._cache: dict[int, np.ndarray] | None = None
+
+    # --- what happens in a trial ----------------------------------------------------------------
+
+    def begin_trial(self) -> None:
+        self._fold_returns()
+        self._trial = []
+        self._memory = {}
+        self._cache = None
+
+    def observe(self, transition: Transition) -> None:
+        s, a, s2, r, t = transition
+        self._trial.append((int(s), int(a), int(s2), float(r), bool(t)))
+        self._folded = False
+        if self.config.trial_memory:
+            self._memory[int(s), int(a)] = (int(s2), float(r), bool(t))
+            self._cache = None
+
+    def _fold_returns(self) -> None:
+        """The trial's returns (first visit of each pair, to the trial's end) into the means."""
+        if self._folded or self.config.return_weight <= 0 or not self._trial:
+            self._folded = True
+            return
+        g, A = 0.0, self.n_actions
+        first: dict[int, float] = {}
+        for s, a, _s2, r, _t in reversed(self._trial):
+            g = r + self.gamma * g
+            first[s * A + a] = g  # the earliest visit is written last
+        for key, ret in first.items():
+            self._ret_n[key] = self._ret_n.get(key, 0) + 1
+            self._ret_sum[key] = self._ret_sum.get(key, 0.0) + ret
+        self._folded = True
+
+    # --- planning -------------------------------------------------------------------------------
+
+    def plan(self, model: PlanningModel) -> None:
+        cfg = self.config
+        self._fold_returns()
+        if cfg.bonus > 0:
+            if model.row_visits is None:
+                raise ValueError("dp_robust: bonus needs the model's row_visits (the counts)")
+            bonus = np.repeat(exploration_bonus(model.row_visits, cfg.bonus), np.diff(model.indptr))
+            model = PlanningModel(model.n_states, model.n_actions, model.row_state, model.row_action, model.indptr,
+                                  model.next_state, model.prob, model.reward + bonus, model.terminal,
+                                  row_visits=model.row_visits)  # fmt: skip
+        if cfg.posterior:
+            model = sample_posterior(model, cfg.prior_mass, self.unknown, self.rng)
+        if cfg.return_weight > 0 and self._ret_n:
+            keys = model.row_state.astype(np.int64) * self.n_actions + model.row_action
+            m = np.array([self._ret_n.get(k, 0) for k in keys.tolist()], np.float64)
+            mean = np.array([self._ret_sum.get(k, 0.0) for k in keys.tolist()], np.float64) / np.maximum(m, 1.0)
+            model = with_outcome(model, m / (m + cfg.return_weight), mean)
+        super().plan(model)
+        self._cache = None
+
+    # --- values and acting ----------------------------------------------------------------------
+
+    def q_values(self, state: int) -> np.ndarray:
+        if not self._memory:
+            return super().q_values(state)
+        local = self._memory_values()
+        q = local.get(int(state))
+        return q.copy() if q is not None else super().q_values(state)
+
+    def _memory_values(self) -> dict[int, np.ndarray]:
+        """Q of the trial's states with each pair tried in the trial doing what it did there:
+        value iteration over those states, the model's V outside them."""
+        if self._cache is not None:
+            return self._cache
+        states = sorted({s for s, _a in self._memory} | {s2 for s2, _r, t in self._memory.values() if not t})
+        index = {s: i for i, s in enumerate(states)}
+        base = np.stack([DPPlanner.q_values(self, s) for s in states])  # the model's Q
+        rows = np.array([index[s] for s, _a in self._memory], np.int64)
+        acts = np.array([a for _s, a in self._memory], np.int64)
+        rew = np.array([r for _s2, r, _t in self._memory.values()], np.float64)
+        nxt = np.array([index.get(s2, 0) for s2, _r, _t in self._memory.values()], np.int64)
+        live = np.array([not t for _s2, _r, t in self._memory.values()], np.float64)
+        q = base.copy()
+        v = q.max(axis=1)
+        for _ in range(self.config.memory_sweeps):
+            q[rows, acts] = rew + self.gamma * live * v[nxt]
+            v_new = q.max(axis=1)
+            if np.max(np.abs(v_new - v)) <= self.theta:
+                v = v_new
+                break
+            v = v_new
+        q[rows, acts] = rew + self.gamma * live * v[nxt]
+        out = {s: q[i] for i, s in enumerate(states)}
+        self._cache = out
+        return out
+
+    # --- files ----------------------------------------------------------------------------------
+
+    #: ``dp``'s container with the returns' arrays (``ret_key`` s*A+a, ``ret_n``, ``ret_sum``)
+    format_name: ClassVar[str] = "modlearn-planner_dp_robust"
+    format_version: ClassVar[int] = 1
+    older_formats: ClassVar[dict[bytes, str]] = {}
+
+    def _extra_arrays(self) -> dict[str, np.ndarray]:
+        """The returns folded so far (the last trial's too): they are the values' correction."""
+        self._fold_returns()
+        keys = sorted(self._ret_n)
+        return {"ret_key": np.array(keys, np.int64), "ret_n": np.array([self._ret_n[k] for k in keys], np.int64),
+                "ret_sum": np.array([self._ret_sum[k] for k in keys], np.float64)}  # fmt: skip
+
+    def _read_extra(self, arrays: dict[str, np.ndarray], bad: Callable[[str], FileFormatError]) -> Callable[[], None]:
+        key, n, total = arrays["ret_key"], arrays["ret_n"], arrays["ret_sum"]
+        if key.ndim != 1 or key.shape != n.shape or key.shape != total.shape:
+            raise bad("the returns' arrays are of inconsistent shapes")
+        if key.dtype != np.int64 or n.dtype != np.int64 or total.dtype != np.float64:
+            raise bad("the returns' arrays are of the wrong dtype")
+        if len(key) and (key.min() < 0 or key.max() >= self.n_states * self.n_actions or np.any(np.diff(key) <= 0)):
+            raise bad("a return's pair is out of range or repeated")
+        if np.any(n < 1) or not np.all(np.isfinite(total)):
+            raise bad("a return's count is below 1 or its sum not finite")
+
+        def restore() -> None:
+            self._ret_n = dict(zip(key.tolist(), n.tolist(), strict=True))
+            self._ret_sum = dict(zip(key.tolist(), total.tolist(), strict=True))
+            self._trial, self._folded, self._memory, self._cache = [], True, {}, None
+
+        return restore

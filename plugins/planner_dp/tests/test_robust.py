@@ -1,0 +1,228 @@
+"""Planner ``dp_robust``: each mechanism at unit level (posterior draws, the bonus' decay, the
+return correction, the trial's memory), and that with all of them off it is ``dp``."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from modlearn import PlanningModel, Transition
+from modlearn.testing import check_planner
+from modlearn_planner_dp import DPPlanner
+from modlearn_planner_dp.robust import (
+    RobustDPPlanner,
+    edge_counts,
+    exploration_bonus,
+    sample_posterior,
+    with_outcome,
+)
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_exact import planner_q, random_model  # noqa: E402
+
+
+def model_of(S, A, rows, visits=None):
+    """rows: [(s, a, [(s2, prob, reward, terminal), ...]), ...] in (s, a) order."""
+    rs, ra, indptr, nxt, pr, rw, tm = [], [], [0], [], [], [], []
+    for s, a, edges in rows:
+        for s2, p, r, t in edges:
+            nxt.append(s2), pr.append(p), rw.append(r), tm.append(t)
+        rs.append(s), ra.append(a), indptr.append(len(nxt))
+    f = np.asarray
+    return PlanningModel(S, A, f(rs, np.int64), f(ra, np.int64), f(indptr, np.int64), f(nxt, np.int64),
+                         f(pr, float), f(rw, float), f(tm, bool),
+                         row_visits=None if visits is None else f(visits, np.int64))  # fmt: skip
+
+
+def robust(**cfg):
+    return RobustDPPlanner(RobustDPPlanner.Config(epsilon=0.0, tol=1e-9, **cfg), n_states=4, n_actions=3, seed=0)
+
+
+def test_all_off_is_dp():
+    rng = np.random.default_rng(3)
+    m = random_model(rng)
+    a = DPPlanner(DPPlanner.Config(gamma=0.9, tol=1e-8), n_states=m.n_states, n_actions=m.n_actions)
+    b = RobustDPPlanner(RobustDPPlanner.Config(gamma=0.9, tol=1e-8), n_states=m.n_states, n_actions=m.n_actions)
+    a.plan(m)
+    b.plan(m)
+    np.testing.assert_array_equal(planner_q(a, m.n_states), planner_q(b, m.n_states))
+
+
+def test_posterior_draws_have_the_dirichlet_mean_and_variance():
+    # one row seen 4 times: 3 times to state 1, once to state 2 (terminal); prior mass 1 for the unseen
+    n = 20_000
+    one = model_of(4, 1, [(0, 0, [(1, 0.75, 0.0, False), (2, 0.25, 1.0, True)])], visits=[4])
+    assert edge_counts(one).tolist() == [3.0, 1.0]
+    rep = PlanningModel(4, 1, np.zeros(n, np.int64), np.zeros(n, np.int64), np.arange(0, 2 * n + 1, 2),
+                        np.tile(one.next_state, n), np.tile(one.prob, n), np.tile(one.reward, n),
+                        np.tile(one.terminal, n), row_visits=np.full(n, 4))  # fmt: skip
+    drawn = sample_posterior(rep, 1.0, -7.0, np.random.default_rng(0))
+    p = drawn.prob.reshape(n, 3)  # the two seen outcomes, then the unseen one
+    np.testing.assert_allclose(p.sum(axis=1), 1.0)
+    assert np.all(drawn.terminal.reshape(n, 3)[:, 2]) and np.all(drawn.reward.reshape(n, 3)[:, 2] == -7.0)
+    alpha = np.array([3.0, 1.0, 1.0])
+    a0 = alpha.sum()
+    mean, var = alpha / a0, alpha * (a0 - alpha) / (a0**2 * (a0 + 1))
+    np.testing.assert_allclose(p.mean(axis=0), mean, atol=4 * np.sqrt(var / n).max())
+    np.testing.assert_allclose(p.var(axis=0), var, rtol=0.05)
+    # the covariance of two components is negative: -a_i a_j / (a0^2 (a0 + 1))
+    cov = np.cov(p[:, 0], p[:, 1])[0, 1]
+    assert cov == pytest.approx(-3.0 / (a0**2 * (a0 + 1)), rel=0.1)
+
+
+def test_posterior_concentrates_with_evidence():
+    # Dir(n/2, n/2, 1): the first component's sd is sqrt(a (a0 - a) / (a0^2 (a0 + 1))), about 0.5 / sqrt(n)
+    for visits in (4, 4000):
+        m = model_of(4, 1, [(0, 0, [(1, 0.5, 0.0, False), (2, 0.5, 0.0, False)])], visits=[visits])
+        rng = np.random.default_rng(1)
+        draws = np.array([sample_posterior(m, 1.0, 0.0, rng).prob[0] for _ in range(1000)])
+        a, a0 = visits / 2, visits + 1.0
+        sd = np.sqrt(a * (a0 - a) / (a0**2 * (a0 + 1)))
+        assert draws.mean() == pytest.approx(a / a0, abs=4 * sd / np.sqrt(1000))
+        assert draws.std() == pytest.approx(sd, rel=0.1)
+
+
+def test_bonus_decays_as_one_over_sqrt_n():
+    b = exploration_bonus(np.array([1, 4, 16, 100]), 0.3)
+    np.testing.assert_allclose(b, [0.3, 0.15, 0.075, 0.03])
+    for n in (1, 9, 400):
+        p = robust(gamma=0.5, bonus=0.2)
+        p.plan(model_of(4, 3, [(0, 0, [(3, 1.0, 0.25, True)])], visits=[n]))  # one terminal step
+        assert p.q_values(0)[0] == pytest.approx(0.25 + 0.2 / np.sqrt(n))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), w=st.floats(0.0, 1.0), value=st.floats(-2.0, 2.0))
+def test_an_added_outcome_mixes_the_rows_value(seed, w, value):
+    m = random_model(np.random.default_rng(seed), S=8, A=2)
+    if m.n_rows == 0:
+        return
+    mixed = with_outcome(m, np.full(m.n_rows, w), np.full(m.n_rows, value))
+    mixed.validate()
+    row = np.repeat(np.arange(m.n_rows), np.diff(mixed.indptr))
+    np.testing.assert_allclose(np.bincount(row, weights=mixed.prob, minlength=m.n_rows), 1.0)
+    # Q on the mixed model = (1 - w) * eq. 3 on the model's edges + w * value, at the fixed point
+    gamma = 0.8
+    p = DPPlanner(DPPlanner.Config(gamma=gamma, tol=1e-10, epsilon=0.0), n_states=8, n_actions=2)
+    p.plan(mixed)
+    for k in range(m.n_rows):
+        lo, hi = m.indptr[k], m.indptr[k + 1]
+        nxt = np.where(m.terminal[lo:hi], 0.0, p.V[m.next_state[lo:hi]])
+        backup = float(np.sum(m.prob[lo:hi] * (m.reward[lo:hi] + gamma * nxt)))
+        q = p.q_values(int(m.row_state[k]))[int(m.row_action[k])]
+        assert q == pytest.approx((1 - w) * backup + w * value, abs=1e-6)
+
+
+def test_returns_correct_the_model_value():
+    # the model: (0, 0) -> 1 with reward 0, then (1, 0) ends with reward 1: Q(0, 0) = gamma
+    m = model_of(4, 3, [(0, 0, [(1, 1.0, 0.0, False)]), (1, 0, [(2, 1.0, 1.0, True)])], visits=[1, 1])
+    p = robust(gamma=0.9, return_weight=1.0)
+    # what happened: (0, 0) -> 1, then (1, 1) -> 1, (1, 1) -> 1 and the trial timed out: return -0.3
+    p.begin_trial()
+    for s, a, s2, r in [(0, 0, 1, -0.1), (1, 1, 1, -0.1), (1, 1, 1, -0.1)]:
+        p.observe(Transition(s, a, s2, r, False))
+    p.plan(m)
+    g00 = -0.1 - 0.9 * 0.1 - 0.81 * 0.1
+    # (1, 0) has no return (not tried), so Q(1, 0) = 1 and V(1) = 1; (0, 0) mixes model and return half-half
+    assert p.q_values(1)[0] == pytest.approx(1.0)
+    assert p.q_values(0)[0] == pytest.approx(0.5 * 0.9 * 1.0 + 0.5 * g00)
+    # a second trial with the same return: weight 2/3 (first visit only: one return per trial)
+    p.begin_trial()
+    for s, a, s2, r in [(0, 0, 1, -0.1), (1, 1, 1, -0.1), (1, 1, 1, -0.1)]:
+        p.observe(Transition(s, a, s2, r, False))
+    p.plan(m)
+    assert p.q_values(0)[0] == pytest.approx(0.9 / 3 + 2 * g00 / 3)
+
+
+def test_returns_are_saved_and_loaded(tmp_path):
+    m = model_of(4, 3, [(0, 0, [(1, 1.0, 0.0, False)]), (1, 0, [(2, 1.0, 1.0, True)])], visits=[1, 1])
+    p = robust(gamma=0.9, return_weight=2.0)
+    p.begin_trial()
+    p.observe(Transition(0, 0, 3, 0.5, True))
+    p.plan(m)
+    assert p.save(tmp_path / "p.planner")
+    q = robust(gamma=0.9, return_weight=2.0)
+    q.load(tmp_path / "p.planner")
+    np.testing.assert_array_equal(q.q_values(0), p.q_values(0))
+    assert (q._ret_n, q._ret_sum) == (p._ret_n, p._ret_sum) == ({0: 1}, {0: 0.5})
+    q.plan(m)  # re-planning uses the loaded returns
+    assert q.q_values(0)[0] == pytest.approx(p.q_values(0)[0])
+    assert q.q_values(0)[0] == pytest.approx((0.9 * 2 + 0.5) / 3)  # weight 1 / (1 + 2) on the return 0.5
+
+
+def test_a_bad_returns_array_is_refused_naming_the_file(tmp_path):
+    from modlearn.io import read_arrays, write_arrays
+    from modlearn_planner_dp.robust import RobustDPPlanner as R
+
+    p = robust(gamma=0.9, return_weight=1.0)
+    p.begin_trial()
+    p.observe(Transition(0, 0, 3, 0.5, True))
+    p.save(tmp_path / "p.planner")
+    meta, arrays = read_arrays(tmp_path / "p.planner", R.format_name, R.format_version)
+    for name, value, problem in [("ret_key", np.array([99], np.int64), "out of range"),
+                                 ("ret_n", np.array([0], np.int64), "below 1"),
+                                 ("ret_sum", np.array([np.nan]), "not finite"),
+                                 ("ret_n", np.array([1, 1], np.int64), "inconsistent shapes"),
+                                 ("ret_sum", np.array([1], np.int64), "wrong dtype")]:  # fmt: skip
+        write_arrays(tmp_path / "bad.planner", R.format_name, R.format_version, meta, {**arrays, name: value})
+        fresh = robust(gamma=0.9, return_weight=1.0)
+        with pytest.raises(ValueError, match=f"bad.planner.*{problem}"):
+            fresh.load(tmp_path / "bad.planner")
+        assert fresh._ret_n == {} and not fresh._solved  # nothing was changed
+    DPPlanner(DPPlanner.Config(gamma=0.9), n_states=4, n_actions=3).save(tmp_path / "dp.planner")
+    with pytest.raises(ValueError, match="dp.planner"):
+        robust(gamma=0.9).load(tmp_path / "dp.planner")  # a dp file is not a dp_robust one
+
+
+# (posterior and bonus need the model's counts, row_visits, which the kit's model does not have)
+@pytest.mark.parametrize("cfg", [{}, {"return_weight": 1.0}, {"return_weight": 1.0, "trial_memory": True}])
+def test_contract(cfg):
+    check_planner(lambda: RobustDPPlanner(RobustDPPlanner.Config(**cfg), n_states=6, n_actions=2, seed=0))
+
+
+def test_trial_memory_breaks_a_loop_the_model_believes_leads_to_a_pass():
+    # the model: (0, 0) -> 1 (seen once), (1, 0) ends with reward 1; (0, 1) costs 0.01 and ends
+    m = model_of(4, 3, [(0, 0, [(1, 1.0, -0.01, False)]), (0, 1, [(3, 1.0, -0.01, True)]),
+                        (1, 0, [(2, 1.0, 1.0, True)])], visits=[1, 5, 1])  # fmt: skip
+    for memory in (False, True):
+        p = robust(gamma=0.9, trial_memory=memory)
+        p.plan(m)
+        p.begin_trial()
+        assert p.act(0) == 0 and p.q_values(0)[0] == pytest.approx(-0.01 + 0.9)
+        p.observe(Transition(0, 0, 0, -0.01, False))  # in this trial (0, 0) stayed in 0 (the hidden state repeats)
+        if memory:
+            # tried again it would stay again: one more step cost, then the best way out of state 0,
+            # an untried action (worth 0), not the pass
+            assert p.q_values(0)[0] == pytest.approx(-0.01 + 0.9 * 0.0, abs=1e-6)
+            assert p.act(0) == 2  # an untried action (worth 0) beats both the loop and the known failure
+        else:
+            assert p.act(0) == 0  # the model alone tries the loop again
+        p.begin_trial()  # a new trial forgets it: the model's belief is back
+        assert p.q_values(0)[0] == pytest.approx(-0.01 + 0.9)
+
+
+def test_learner_feeds_the_trial_and_a_resumed_run_acts_like_an_uninterrupted_one(modlearn_plugins, tmp_path):
+    pytest.importorskip("modlearn_sim_pymunk")
+    pytest.importorskip("modlearn_predictor_counts")
+    from modlearn.config import validate_config
+    from modlearn.training import read_metrics, train
+
+    data = {"name": "r", "seed": 3, "environment": {"kind": "pymunk_passing"},
+            "agent": {"max_modules": 1, "new_module": {"enabled": False}, "opening": {"action": 13},
+                      "predictor": {"kind": "counts"}, "gate": {"kind": "fit", "state_changes": True},
+                      "planner": {"kind": "dp_robust", "gamma": 0.99, "epsilon": 0.0, "return_weight": 1.0}},
+            "schedule": [{"trials": 8, "opponent": "block_left"}],
+            "run": {"checkpoint_every": 2, "max_steps_per_trial": 25}}  # fmt: skip
+    cfg = validate_config(data, modlearn_plugins.registry)
+    full = read_metrics(train(cfg, run_dir=tmp_path / "full").directory)
+    train(cfg, run_dir=tmp_path / "part", stop_after=5)
+    train(cfg, run_dir=tmp_path / "part", resume=True)
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]  # noqa: E731
+    assert strip(read_metrics(tmp_path / "part")) == strip(full)
+    from modlearn.io import read_arrays
+
+    _meta, arrays = read_arrays(tmp_path / "full" / "checkpoint" / "module0.planner", RobustDPPlanner.format_name,
+                                RobustDPPlanner.format_version)  # fmt: skip
+    assert len(arrays["ret_key"]) > 0 and arrays["ret_n"].min() >= 1  # the returns went into the checkpoint
