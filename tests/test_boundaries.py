@@ -152,6 +152,36 @@ def test_the_core_has_no_import_cycles_at_module_level():
     assert not cycles, f"module-level import cycles in the core: {cycles}"
 
 
+def imports_anywhere(path: Path, modules: set[str]) -> set[str]:
+    """The core modules ``path`` imports at any level (in functions too)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name in modules}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found |= {f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in modules else node.module
+                      for a in node.names if node.module in modules or f"{node.module}.{a.name}" in modules}  # fmt: skip
+    return found
+
+
+def test_the_command_line_is_assembled_without_a_circle():
+    """The built-in commands join the app through the plugins' hook: no module imports the
+    assembler (:mod:`modlearn.cli`), not even inside a function, and no command module imports
+    another (each is a plugin of its own); the library modules import no command module."""
+    from modlearn.cli import BUILTIN_COMMANDS
+
+    files = {module_name(p): p for p in python_files(CORE)}
+    commands = {m.__name__ for m in BUILTIN_COMMANDS}
+    bad = [f"{name} imports modlearn.cli" for name, path in files.items()
+           if name != "modlearn.cli" and "modlearn.cli" in imports_anywhere(path, set(files))]  # fmt: skip
+    bad += [f"{name} imports the command module {other}" for name, path in files.items() if name != "modlearn.cli"
+            for other in sorted(imports_anywhere(path, set(files)) & (commands - {name}))]  # fmt: skip
+    assert not bad, "\n".join(bad)
+    assert "modlearn.cli_common" not in imports_anywhere(files["modlearn.deploy"], set(files)), (
+        "the deploy loop is a library: the command is modlearn.deploy_command"
+    )
+
+
 def test_the_cycle_check_finds_a_cycle():
     assert import_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [{"a", "b", "c"}]
     assert import_cycles({"a": {"b"}, "b": set()}) == []

@@ -1,4 +1,6 @@
-"""The ``train``, ``eval``, ``plot`` and ``experiment`` commands."""
+"""The built-in commands ``plugins``, ``config validate|schema``, ``train``, ``eval``, ``plot`` and
+``experiment fig7``, added to the command line through the plugins' hook
+(:func:`modlearn_register_commands`)."""
 
 from __future__ import annotations
 
@@ -11,13 +13,79 @@ from typing import Annotated
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
 
-from modlearn.cli import SetOption, app, err, fail, load_or_exit, out
-from modlearn.config import ConfigError, read_yaml, validate_config
+from modlearn import __version__
+from modlearn.cli_common import KindOption, SetOption, err, fail, load_or_exit, out, print_notes
+from modlearn.config import ConfigError, config_schema, read_yaml, validate_any, validate_config
+from modlearn.hookspecs import hookimpl
 from modlearn.plugins import get_plugins
 
 
-@app.command("train")
+@hookimpl
+def modlearn_register_commands(app: typer.Typer) -> None:
+    app.command("plugins")(plugins_command)
+    config_app = typer.Typer(help="Check and describe experiment configs.", no_args_is_help=True)
+    config_app.command("validate")(config_validate)
+    config_app.command("schema")(config_schema_command)
+    app.add_typer(config_app, name="config")
+    app.command("train")(train_command)
+    app.command("eval")(eval_command)
+    app.command("plot")(plot_command)
+    experiment_app = typer.Typer(help="Reproduce the paper's experiments.", no_args_is_help=True)
+    experiment_app.command("fig7")(fig7_command)
+    app.add_typer(experiment_app, name="experiment")
+
+
+def plugins_command(as_json: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False) -> None:
+    """List the plugins found, their versions, what they registered, and load errors."""
+    plugins = get_plugins()
+    rows = [pi.as_dict() for pi in plugins.info.values()]
+    if as_json:
+        print(json.dumps({"modlearn": __version__, "plugins": rows}, indent=2))
+        return
+    table = Table(title=f"modlearn {__version__} plugins")
+    for col in ("name", "distribution", "version", "status", "components"):
+        table.add_column(col, overflow="fold")  # wrap long names instead of cutting them off
+    for r in rows:
+        status = r["status"] if not r["error"] else f"{r['status']} (below)"
+        table.add_row(r["name"], r["distribution"] or "-", r["version"] or "-", status, "\n".join(r["components"]))
+    out.print(table)
+    for r in rows:  # whole, on their own lines: a reason cut off by the table's width is no reason
+        if r["error"]:
+            out.print(f"{r['name']} {r['status']}: {r['error']}", markup=False, soft_wrap=True)
+
+
+def config_validate(
+    file: Annotated[Path, typer.Argument(help="a training (train, experiment) or deploy YAML file")],
+    set_: SetOption = None,
+    kind: KindOption = None,
+) -> None:
+    """Validate FILE against the schema of the loaded plugins (a training or a deploy config)."""
+    from modlearn.config import apply_overrides, config_models, guess_kind
+
+    registry = get_plugins().registry
+    data, root = read_yaml(file)
+    kind = kind or guess_kind(data)
+    model = config_models(registry).get(kind)
+    notes: list[str] = []
+    data, applied = apply_overrides(data, set_ or [], model, notes)
+    kind, cfg = validate_any(data, registry, kind=kind, source=str(file), root=root, overrides=applied)
+    print_notes(notes)
+    if kind == "deploy":
+        out.print(f"{file}: valid deploy config (drive {cfg.drive.kind}, perception {cfg.perception.kind}, "
+                  f"{cfg.rate_hz:g} Hz)", markup=False, soft_wrap=True)  # fmt: skip
+        return
+    out.print(f"{file}: valid ({cfg.environment.kind}, {cfg.agent.predictor.kind}/{cfg.agent.planner.kind}, "
+              f"gate {cfg.agent.gate.kind}, {sum(s.trials for s in cfg.schedule)} trials)", markup=False, soft_wrap=True)  # fmt: skip
+
+
+def config_schema_command(kind: KindOption = None) -> None:
+    """Print the JSON Schema of configs (every loaded plugin's components included): of one kind,
+    or by default of any config the command line takes."""
+    print(json.dumps(config_schema(get_plugins().registry, kind), indent=2))
+
+
 def train_command(
     config: Annotated[Path | None, typer.Argument(help="experiment YAML (not needed with --resume)")] = None,
     set_: SetOption = None,
@@ -103,7 +171,6 @@ def train_command(
               f"{sum(r['success'] for r in last) / max(1, len(last)):.2f}  modules {recs[-1]['modules'] if recs else 1}")  # fmt: skip
 
 
-@app.command("eval")
 def eval_command(
     run_dir: Annotated[Path, typer.Argument(help="a run directory")],
     trials: Annotated[int, typer.Option(min=1, help="trials per opponent policy")] = 50,
@@ -129,7 +196,6 @@ def eval_command(
                   f"{r['trials']} trials)")  # fmt: skip
 
 
-@app.command("plot")
 def plot_command(
     run_dirs: Annotated[list[Path], typer.Argument(help="run directories (or folders of them)")],
     output: Annotated[Path, typer.Option("--out", "-o", help="PNG file")] = Path("success.png"),
@@ -151,11 +217,6 @@ def plot_command(
     out.print(f"wrote {output}")
 
 
-experiment_app = typer.Typer(help="Reproduce the paper's experiments.", no_args_is_help=True)
-app.add_typer(experiment_app, name="experiment")
-
-
-@experiment_app.command("fig7")
 def fig7_command(
     config: Annotated[Path, typer.Option("--config", help="base config")] = Path("examples/passing.yaml"),
     seeds: Annotated[int, typer.Option(min=1, help="seeds per condition")] = 10,
@@ -189,8 +250,7 @@ def fig7_command(
     notes: list[str] = []
     base, applied = apply_overrides(base, set_ or [], experiment_model(registry), notes)
     validate_config(base, registry, source=str(config), root=root, overrides=applied)
-    for note in notes:
-        err.print(f"note: {note}", markup=False, soft_wrap=True)
+    print_notes(notes)
     if ray_address:
         os.environ["RAY_ADDRESS"] = ray_address
     names = [c.strip() for c in conditions.split(",") if c.strip()]

@@ -1,5 +1,6 @@
 """Deployment: the trained modular agent (gate included) drives a robot made of a Drive and a
-Perception (:mod:`modlearn.hardware`), at the camera rate, with a live status line.
+Perception (:mod:`modlearn.hardware`), at the camera rate. This is the library part (the deploy
+config model and the loop); the ``modlearn deploy`` command is :mod:`modlearn.deploy_command`.
 
 A deploy config names the two components and the loop options::
 
@@ -8,7 +9,7 @@ A deploy config names the two components and the loop options::
     drive: {kind: can, interface: virtual, channel: hil0, profile: generic}
     perception: {kind: sim, opponent_policy: block_right}
 
-Each cycle is read -> update -> write (:class:`modlearn.hardware.RobotEnvironment`): the drive
+Each cycle is read -> update -> write (:class:`modlearn.hardware.Robot`): the drive
 and the perception read (a simulating perception is first actuated with the drive's measured
 velocity: hardware-in-the-loop), the agent decides (a new decision when the discrete state
 changes or ``hold_max_frames`` frames passed, as in training with ``hold_action``), and the
@@ -26,26 +27,22 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import json
-import math
 import signal
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
 import numpy as np
-import typer
 from pydantic import BaseModel, ConfigDict, Field, create_model
 
-from modlearn.cli import app, err, fail, out
-from modlearn.config import ConfigError, _slot_union, read_yaml, validate_model
-from modlearn.hardware import Health, Observation, RobotEnvironment, TernaryActions
+from modlearn.config import _slot_union, read_yaml, validate_model
+from modlearn.hardware import Health, Observation, Robot, TernaryActions
 from modlearn.interfaces import StrictModel
 from modlearn.learner import ModularAgent
-from modlearn.plugins import Plugins, get_plugins
+from modlearn.plugins import Plugins
 from modlearn.registry import Registry
 
 
@@ -189,7 +186,7 @@ class Deployment:
         if agent.n_actions != TernaryActions.n_actions:
             raise ValueError(f"the agent has {agent.n_actions} actions; deployment drives the 27 ternary velocities")
         self.actions = TernaryActions(cfg.actions.max_speed, cfg.actions.max_omega)
-        self.robot = RobotEnvironment(self.drive, self.perception, auto_kick=cfg.auto_kick)
+        self.robot = Robot(self.drive, self.perception, auto_kick=cfg.auto_kick)
         self.emulator = self.drive.make_emulator() if emulate else None
         self.status = "not started"
         self.started = False  #: the robot was started (both components active)
@@ -347,111 +344,3 @@ class Deployment:
                 except Exception as exc:
                     if not self.status.startswith("fault"):
                         self.status = f"fault: emulator stop: {type(exc).__name__}: {exc}"
-
-
-def status_line(stats: LoopStats) -> str:
-    r = stats.last
-    recent = stats.periods[-60:]
-    rate = 1.0 / float(np.mean(recent)) if recent else 0.0
-    jit = percentile_ms([abs(p - stats.period) for p in recent], 99)
-    st = r.status if r is not None else None
-    wheels = " ".join(f"{w:+6.1f}" for w in (st.wheel_speeds if st else ()))
-    health = st.health.name if st else "-"
-    estop = " ESTOP" if st is not None and st.estop else ""
-    return (f"rate {rate:5.1f} Hz  jitter p99 {jit:5.2f} ms  module {stats.selected}  wheels [{wheels}] rad/s  "
-            f"health {health}{estop}  episodes {len(stats.episodes)}  kicks {st.kicks if st else 0}")  # fmt: skip
-
-
-@app.command("deploy")
-def deploy_command(
-    config: Annotated[Path, typer.Argument(help="a deploy YAML (drive, perception, loop options)")],
-    run: Annotated[Path, typer.Option("--run", help="the run directory whose checkpoint is deployed")],
-    emulate: Annotated[bool, typer.Option("--emulate", help="run the drive's device emulator in this process")] = False,
-    duration: Annotated[float | None, typer.Option("--duration", min=0.0, help="stop after S seconds")] = None,
-    rate: Annotated[float | None, typer.Option("--rate", help="control-loop rate [Hz] (default: the config's)")] = None,
-    episodes: Annotated[int | None, typer.Option("--episodes", help="stop after N episodes")] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", help="no live status line")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
-) -> None:
-    """Drive the robot with a trained run's agent (gate included) at the camera rate.
-
-    Ctrl-C, SIGTERM or any fault stops the wheels and deactivates (exit 130 / 143 / 1). The
-    'virtual' CAN interface reaches only this process: use --emulate for dry runs (or a SocketCAN
-    vcan channel across processes).
-    """
-    from rich.live import Live
-    from rich.text import Text
-
-    plugins = get_plugins()
-    try:
-        cfg = load_deploy_config(config, plugins.registry)
-        updates = {k: v for k, v in (("rate_hz", rate), ("episodes", episodes)) if v is not None}
-        if updates:
-            cfg = validate_deploy_config({**cfg.model_dump(mode="json"), **updates}, plugins.registry, source=str(config))
-        agent, _, _ = load_agent(run, plugins)
-        dep = Deployment(cfg, agent, plugins, emulate=emulate)
-    except ConfigError as exc:
-        fail(str(exc))
-        return
-    except ValueError as exc:
-        fail(f"error: {exc}")
-        return
-    if duration is None and cfg.duration_s is None and cfg.episodes is None:
-        out.print("running until Ctrl-C or SIGTERM")
-    if quiet:
-        live: Any = _NoLive()
-    elif out.is_terminal:  # one line, redrawn; it goes away when the run ends
-        live = Live(Text("starting"), console=out, refresh_per_second=5, transient=True, redirect_stdout=False)
-    else:  # a log: whole lines, every few seconds (on stderr beside --json's stdout)
-        live = _LineStatus(err if as_json else out)
-    with live:
-        last = [-math.inf]
-        every = 0.2 if out.is_terminal else 5.0
-
-        def on_cycle(stats: LoopStats) -> None:
-            now = time.perf_counter()
-            if now - last[0] >= every:
-                last[0] = now
-                live.update(Text(status_line(stats)))
-
-        summary = dep.run(duration_s=duration, on_cycle=None if quiet else on_cycle)
-    status = summary["status"]
-    if as_json:
-        print(json.dumps(summary, indent=2, default=str))
-    else:
-        outcomes = ", ".join(e["outcome"] for e in summary["episodes"]) or "-"
-        out.print(f"{status}: {summary['cycles']} cycles at {summary['rate_hz']:.1f} Hz, jitter p50 "
-                  f"{summary['p50_jitter_ms']:.2f} / p99 {summary['p99_jitter_ms']:.2f} ms, episodes: {outcomes}, "
-                  f"kicks {summary['kicks']}, drive {summary['drive']['health']}", markup=False, soft_wrap=True)  # fmt: skip
-    if status.startswith("fault"):
-        if not dep.started and not emulate:
-            err.print("hint: no device answered when the robot was started. Check the connection and that the "
-                      "controller is powered, or add --emulate for a dry run against the drive's emulator (the "
-                      "'virtual' CAN interface reaches only this process).", markup=False, soft_wrap=True)  # fmt: skip
-        raise typer.Exit(1)
-    if status in ("interrupted", "terminated"):
-        name = summary.get("signal", "SIGINT")
-        err.print(f"{status} by {name}: the wheels were stopped and the drive and perception deactivated "
-                  f"({summary['cycles']} cycles)", markup=False, soft_wrap=True)  # fmt: skip
-        raise typer.Exit(143 if name == "SIGTERM" else 130)
-
-
-class _NoLive:
-    def __enter__(self) -> _NoLive:
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        pass
-
-    def update(self, *args: Any) -> None:
-        pass
-
-
-class _LineStatus(_NoLive):
-    """The status for output that is not a terminal: each update a line of its own."""
-
-    def __init__(self, console: Any) -> None:
-        self.console = console
-
-    def update(self, text: Any) -> None:
-        self.console.print(str(text), markup=False, soft_wrap=True)

@@ -1,7 +1,7 @@
 """``modlearn plugin new``: write a new, installable plugin package from the shipped template.
 
-The template (``modlearn/templates/plugin``, the packaged copy of the repository's
-``plugins/_template``) is a tree of ``*.tmpl`` files with ``{{placeholder}}`` fields:
+The template (``modlearn/templates/plugin``, package data: its only copy) is a tree of ``*.tmpl``
+files with ``{{placeholder}}`` fields:
 
 * ``package/`` becomes ``src/modlearn_<name>/``;
 * a file named ``<stem>_<slot>.<ext>.tmpl`` is used only for that slot and loses the ``_<slot>``
@@ -23,7 +23,8 @@ from typing import Annotated
 import typer
 
 from modlearn import __version__
-from modlearn.cli import app, fail, out
+from modlearn.cli_common import fail, out
+from modlearn.hookspecs import hookimpl
 from modlearn.registry import CORE_SLOTS
 
 SLOTS = CORE_SLOTS  # environment, predictor, planner, gate, drive, perception
@@ -31,8 +32,12 @@ SUFFIX = ".tmpl"
 _FIELD = re.compile(r"\{\{(\w+)\}\}")
 _NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
-plugin_app = typer.Typer(help="Start a plugin of your own.", no_args_is_help=True)
-app.add_typer(plugin_app, name="plugin")
+
+@hookimpl
+def modlearn_register_commands(app: typer.Typer) -> None:
+    plugin_app = typer.Typer(help="Start a plugin of your own.", no_args_is_help=True)
+    plugin_app.command("new")(new_command)
+    app.add_typer(plugin_app, name="plugin")
 
 
 class ScaffoldError(ValueError):
@@ -151,7 +156,6 @@ def generate(name: str, slot: str, directory: Path | str = ".", *, force: bool =
     return Generated(target, written, fields)
 
 
-@plugin_app.command("new")
 def new_command(
     name: Annotated[str, typer.Argument(help="the plugin's name: the kind, the entry point, package modlearn_NAME")],
     kind: Annotated[
