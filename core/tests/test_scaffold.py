@@ -1,6 +1,5 @@
 """``modlearn plugin new``: every slot's generated plugin installs, loads and passes its own tests."""
 
-import filecmp
 import importlib.util
 import os
 import subprocess
@@ -21,27 +20,12 @@ def run(cmd, cwd=None, pythonpath=None, timeout=120):
     return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
 
 
-def test_packaged_template_is_the_repository_template():
-    """plugins/_template is the source; the core ships a byte-identical copy."""
-    ours, packaged = ROOT / "plugins" / "_template", Path(scaffold.template_root())
-
-    def compare(cmp, rel=""):
-        problems = [f"only in {cmp.left}: {n}" for n in cmp.left_only if n != "__pycache__"]
-        problems += [f"only in {cmp.right}: {n}" for n in cmp.right_only if n != "__pycache__"]
-        problems += [f"differs: {rel}{n}" for n in cmp.diff_files]
-        for name, sub in cmp.subdirs.items():
-            if name != "__pycache__":
-                problems += compare(sub, f"{rel}{name}/")
-        return problems
-
-    problems = compare(filecmp.dircmp(ours, packaged))
-    assert not problems, "\n".join(problems) + "\nrun: rm -rf core/src/modlearn/templates/plugin && " \
-        "cp -r plugins/_template core/src/modlearn/templates/plugin"
-
-
 def test_template_is_neither_a_plugin_nor_a_test_directory():
-    tmpl = ROOT / "plugins" / "_template"
-    assert not (tmpl / "src").exists()  # tests/test_boundaries.py lists plugins/*/src
+    """The one template is the packaged one (``modlearn/templates/plugin``), not a plugin of the repository."""
+    tmpl = Path(scaffold.template_root())
+    assert tmpl == ROOT / "core" / "src" / "modlearn" / "templates" / "plugin"
+    assert not (ROOT / "plugins" / "_template").exists()
+    assert not (tmpl / "src").exists()
     assert not list(tmpl.rglob("*.py")), "template files must end in .tmpl so pytest does not collect them"
 
 
