@@ -4,6 +4,7 @@ import json
 
 import yaml
 from conftest import TOY_CONFIG
+from test_training import cli
 
 from modlearn.analysis import wilson_interval
 from modlearn.experiment import base_learner, schedule_policies
@@ -50,6 +51,22 @@ def test_base_learner_runs_one_module_per_opponent_and_counts_the_runs_that_lear
     with pytest.raises(ConfigError, match="push/seed5 was run with another config"):
         base_learner(base, tmp_path / "b", seeds=1, first_seed=5, trials=13, window=4)  # another schedule
     assert json.loads((tmp_path / "b" / "summary.json").read_text()) == summary  # nothing was changed
+
+
+def test_cli_experiment_base_quick(toy_dist, tmp_path):
+    cfg = tmp_path / "toy.yaml"
+    cfg.write_text(TOY_CONFIG)
+    res = cli(["experiment", "base", "--config", str(cfg), "--seeds", "2", "--trials", "6", "--window", "3",
+               "--out", "b", "--opponents", "pull"], toy_dist, tmp_path)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert list(summary["per_opponent"]) == ["pull"] and summary["all"]["runs"] == 2
+    assert "pull: " in res.stdout and "runs reach 0.9" in res.stdout
+    res = cli(["experiment", "base", "--config", str(cfg), "--trials", "6", "--window", "9"], toy_dist, tmp_path)
+    assert res.returncode == 2 and "--window 9" in res.stderr and "Traceback" not in res.stderr
+    res = cli(["experiment", "base", "--config", str(cfg), "--trials", "6", "--window", "3", "--opponents", "nobody"],
+              toy_dist, tmp_path)  # fmt: skip
+    assert res.returncode == 2 and "nobody" in res.stderr and "Traceback" not in res.stderr
 
 
 def test_base_learner_on_the_passing_task_quick(modlearn_plugins, tmp_path):

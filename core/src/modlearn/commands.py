@@ -34,6 +34,7 @@ def modlearn_register_commands(app: typer.Typer) -> None:
     app.command("plot")(plot_command)
     experiment_app = typer.Typer(help="Reproduce the paper's experiments.", no_args_is_help=True)
     experiment_app.command("fig7")(fig7_command)
+    experiment_app.command("base")(base_command)
     app.add_typer(experiment_app, name="experiment")
 
 
@@ -290,3 +291,69 @@ def fig7_command(
                   + (f"; continue ({pending} to go) with: {shlex.join(again)}" if pending else ""),
                   markup=False, soft_wrap=True)  # fmt: skip
         raise typer.Exit(128 + result.signum if result.signum is not None else 1)
+
+
+def base_command(
+    config: Annotated[Path, typer.Option("--config", help="base config")] = Path("examples/passing.yaml"),
+    seeds: Annotated[int, typer.Option(min=1, help="seeds per opponent")] = 10,
+    first_seed: Annotated[int, typer.Option(min=0, help="the first seed (seeds first .. first + N - 1)")] = 0,
+    output: Annotated[Path, typer.Option("--out", help="output folder")] = Path("runs/base"),
+    opponents: Annotated[
+        str | None, typer.Option(help="comma list of opponent policies (default: those of the config's schedule)")
+    ] = None,
+    trials: Annotated[int, typer.Option(min=1, help="trials per run")] = 250,
+    window: Annotated[int, typer.Option(min=1, help="success is measured over the last this many trials")] = 100,
+    threshold: Annotated[float, typer.Option(min=0.0, max=1.0, help="a run learns if its success reaches this")] = 0.9,
+    workers: Annotated[int, typer.Option(min=1, help="parallel processes")] = 1,
+    set_: SetOption = None,
+) -> None:
+    """The base learner: one module against each opponent alone; the fraction of (seed, opponent)
+    runs whose success over the last WINDOW trials reaches THRESHOLD.
+
+    Rerunning into the same --out keeps the finished runs and resumes the unfinished ones."""
+    from modlearn.config import apply_overrides, experiment_model
+    from modlearn.experiment import base_learner, schedule_policies
+
+    registry = get_plugins().registry
+    base, root = read_yaml(config)
+    notes: list[str] = []
+    base, applied = apply_overrides(base, set_ or [], experiment_model(registry), notes)
+    validate_config(base, registry, source=str(config), root=root, overrides=applied)
+    print_notes(notes)
+    if window > trials:
+        fail(f"--window {window} must be between 1 and --trials ({trials})")
+    names = [c.strip() for c in opponents.split(",") if c.strip()] if opponents else schedule_policies(base["schedule"])
+    prog = Progress(TextColumn("base"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=out)
+    task = prog.add_task("runs", total=seeds * len(names))
+    try:
+        result = base_learner(base, output, seeds=seeds, first_seed=first_seed, opponents=names, trials=trials,
+                              window=window, threshold=threshold, workers=workers,
+                              on_done=lambda res: prog.advance(task) if res.status == "finished" else None)  # fmt: skip
+    finally:
+        if prog.live.is_started:
+            prog.stop()
+    for res in result.with_status("failed"):
+        err.print(f"{res.run_dir}: failed: {res.error}", markup=False, soft_wrap=True)
+    if result.signum is not None or result.with_status("failed"):
+        what = (f"interrupted by {signal.Signals(result.signum).name}" if result.signum is not None
+                else f"{len(result.with_status('failed'))} run(s) failed")  # fmt: skip
+        err.print(f"{what}: no summary written; the same command continues the unfinished runs", markup=False,
+                  soft_wrap=True)  # fmt: skip
+        raise typer.Exit(128 + result.signum if result.signum is not None else 1)
+    summary = result.summary
+    opps = list(summary["per_opponent"])
+    table = Table(title=f"success over trials {summary['window'][0]}-{summary['window'][1]}")
+    table.add_column("seed")
+    for o in opps:
+        table.add_column(o)
+    cell = {(r["seed"], r["opponent"]): r for r in summary["runs"]}
+    for seed in range(first_seed, first_seed + seeds):
+        table.add_row(str(seed), *(f"{cell[seed, o]['success']:.2f}{' *' if cell[seed, o]['learned'] else ''}"
+                                   for o in opps))  # fmt: skip
+    out.print(table)
+    for name, f in [*summary["per_opponent"].items(), ("all", summary["all"])]:
+        lo, hi = f["fraction_ci95"]
+        out.print(f"{name:>12}: {f['learned']}/{f['runs']} runs reach {threshold} (fraction {f['fraction']:.2f}, "
+                  f"95% CI {lo:.2f}-{hi:.2f}), mean success {f['success_mean']:.2f}", markup=False,
+                  soft_wrap=True)  # fmt: skip
+    out.print(f"wrote {output / 'summary.json'}", markup=False, soft_wrap=True)
