@@ -97,12 +97,11 @@ def test_the_sum_is_page_s_cusum_of_the_ends(finals):
     for r in finals:
         short_trial(fit, r)
         rho = float(np.clip(fit.outcome[0], 0.02, 0.98))
-        looked_right = expected <= 0.0
         expected = max(0.0, expected + end_llr(r, rho))
         before = fit.outcome[0]
         fit.end_trial(learn=True)
         assert fit.outcome_cusum[0] == pytest.approx(expected)
-        if expected > 0.0 or not looked_right:
+        if expected > 0.0:  # while the run lasts its ends do not become the module's norm
             assert fit.outcome[0] == before
 
 
