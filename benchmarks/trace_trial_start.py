@@ -1,6 +1,6 @@
 """Trace one greedy trial of a trained run against each blocker, started with each module: per step
 the transition, every module's P(s' | s, a) and visits of (s, a), and the gate's selection
-(docs/results-robust-fig7.md). Nothing is learned.
+(docs/history/results-robust-fig7.md). Nothing is learned.
 
     python benchmarks/trace_trial_start.py runs/fig7_robust_noopening_or/multi_sched_robust_noopening/seed0
 """

@@ -1,45 +1,38 @@
-"""The run metrics on hand-made records: per-step and per-trial selection, switches, delay."""
+"""The experiment summaries' statistics: the bootstrap interval of a mean over seeds and the
+success over the second half of a run."""
 
-from modlearn.analysis import selection_accuracy, summarize_run, trial_modules, trial_selection
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from modlearn.analysis import mean_ci95, summarize_run
 
-
-def rec(trial, opponent, selected, stage=0, added=()):
-    return {"trial": trial, "opponent": opponent, "selected": selected, "stage": stage, "success": True,
-            "modules": 2, "added_module_at_step": list(added)}  # fmt: skip
-
-
-def test_trial_selection_counts_short_trials_that_the_step_measure_skips():
-    # module 0 acts in every trial; the right-blocker's trials are long, the left-blocker's short
-    records = [rec(t, "right", [[0, 40]]) for t in range(0, 10, 2)] + [rec(t, "left", [[0, 8]]) for t in range(1, 10, 2)]
-    assert selection_accuracy(records, 10, {0: "right"}) == 1.0  # only the long trials have steps after T
-    accuracy, split = trial_selection(records)
-    assert accuracy == 0.5 and split is False
+rates = st.lists(st.floats(0.0, 1.0, allow_nan=False), min_size=2, max_size=30)
 
 
-def test_trial_selection_with_a_module_per_opponent():
-    records = [rec(0, "right", [[0, 3], [1, 2]]), rec(1, "left", [[1, 9]]), rec(2, "left", [[0, 2], [1, 3]]),
-               rec(3, "right", [[0, 6]])]  # fmt: skip
-    assert trial_modules(records) == [0, 1, 1, 0]
-    assert trial_selection(records) == (1.0, True)
-    assert trial_selection([]) == (None, None)
+@settings(max_examples=80, deadline=None)
+@given(rates)
+def test_the_interval_of_success_rates_stays_inside_their_range_and_holds_the_mean(values):
+    lo, hi = mean_ci95(values)
+    assert min(values) - 1e-12 <= lo <= hi <= max(values) + 1e-12
+    assert 0.0 <= lo and hi <= 1.0
+    assert lo - 1e-9 <= float(np.mean(values)) <= hi + 1e-9
+    assert mean_ci95(values) == (lo, hi)  # seeded: a summary is reproduced exactly
 
 
-def test_summarize_run_reports_both_selection_measures_and_the_new_module_delay():
-    records = [rec(t, "right", [[0, 20]]) for t in range(4)]
-    records += [rec(4, "left", [[0, 5], [1, 15]], stage=1, added=[5]), rec(5, "left", [[1, 20]], stage=1)]
-    s = summarize_run(records, window=2)
-    assert s["new_module_delay_trials"] == 0 and s["modules_added_at_trials"] == [4]
-    assert s["last_stage_trial_selection_accuracy"] == 1.0 and s["last_stage_module_per_opponent"] is True
-    assert s["last_stage_selection_accuracy"] == 1.0
+def test_the_interval_narrows_with_more_seeds_and_is_a_point_for_one():
+    assert mean_ci95([0.7]) == (0.7, 0.7)
+    assert mean_ci95([0.5, 0.5, 0.5]) == (0.5, 0.5)
+    few = mean_ci95([0.0, 1.0] * 5)
+    many = mean_ci95([0.0, 1.0] * 50)
+    assert many[1] - many[0] < few[1] - few[0]
+    # the mean of 10 coin flips of a fair coin: close to the normal interval, +-1.96 * 0.5 / sqrt(10) * sqrt(9/10)
+    assert abs((few[1] - few[0]) / 2 - 1.96 * 0.5 / np.sqrt(10)) < 0.05
 
 
-def test_modules_are_mapped_by_all_their_steps_and_scored_after_the_first_t():
-    # module 0 passes quickly against "right" (short trials) and lingers in long "left" trials
-    # before module 1 takes over; module 1 acts only against "left"
-    records = [rec(t, "right", [[0, 8]]) for t in range(10)]  # 80 steps against "right"
-    records += [rec(t, "left", [[0, 12], [1, 20]]) for t in range(10, 16)]  # 72 of module 0 against "left"
-    s = summarize_run(records, window=10)
-    assert s["module_assignment"] == {"0": "right", "1": "left"}
-    # after T = 10: the left trials' 2 steps of module 0 are wrong, their 20 of module 1 right (a
-    # mapping by the steps after T alone would have mapped module 0 to "left" and scored 1.0)
-    assert s["last_stage_selection_accuracy"] == 20 / 22
+def test_the_second_half_is_the_success_over_the_last_half_of_the_trials():
+    records = [{"trial": t, "stage": 0, "success": t >= 3, "selected": [[0, 1]], "opponent": "a", "modules": 1,
+                "added_module_at_step": []} for t in range(8)]  # fmt: skip
+    half = summarize_run(records)["second_half"]
+    assert half == {"trials": [4, 7], "success": 1.0}
+    records[5]["success"] = False
+    assert summarize_run(records)["second_half"]["success"] == 0.75

@@ -79,17 +79,29 @@ def test_base_learner_on_the_passing_task_quick(modlearn_plugins, tmp_path):
         assert len(read_metrics(r["run_dir"])) == 2 and r["success"] in (0.0, 1.0)
 
 
-def test_robust_conditions_change_only_the_planner():
+def test_paper_conditions_are_the_paper_s_agent_and_the_ablations_change_one_part():
     from pathlib import Path
 
     from modlearn.experiment import condition_config
 
-    base = {"agent": {"gate": {"kind": "fit", "min_known": 3}, "planner": {"kind": "dp", "gamma": 0.99, "epsilon": 0.0}},
+    base = {"agent": {"gate": {"kind": "fit", "min_known": 3, "outcome_alarm": 20.0},
+                      "planner": {"kind": "dp_robust", "gamma": 0.99, "epsilon": 0.0, "return_weight": 1.0},
+                      "opening": {"action": 13, "min_modules": 2}, "new_module": {"hold_doubtful": 0}},
             "schedule": [{"trials": 4, "opponent": "a"}, {"trials": 4, "opponent": "b"}]}  # fmt: skip
-    robust = {"kind": "dp_robust", "gamma": 0.99, "epsilon": 0.0, "return_weight": 1.0}
-    for cond, plain in [("multi_sched_robust", "multi_sched"), ("oracle_sched_robust", "oracle_sched"),
-                        ("mono_sched_robust", "mono_sched"), ("multi_nosched_robust", "multi_nosched"),
-                        ("multi_nosched_bayes_robust", "multi_nosched_bayes")]:  # fmt: skip
+    paper = {"planner": {"kind": "dp", "gamma": 0.99, "epsilon": 0.0}, "gate": {"kind": "paper"},
+             "opening": {"action": None, "min_modules": 2}, "new_module": {"hold_doubtful": 0}}  # fmt: skip
+    for cond, plain in [("multi_sched_paper", "multi_sched"), ("oracle_sched_paper", "oracle_sched"),
+                        ("mono_sched_paper", "mono_sched"), ("multi_nosched_paper", "multi_nosched")]:  # fmt: skip
         a, b = condition_config(base, cond, 1, Path("o")), condition_config(base, plain, 1, Path("o"))
-        assert a["agent"].pop("planner") == robust and b["agent"].pop("planner") == base["agent"]["planner"]
+        changed = ("planner", "opening", "new_module") + (("gate",) if cond != "oracle_sched_paper" else ())
+        assert {k: a["agent"].pop(k) for k in changed} == {k: paper[k] for k in changed} | (
+            {"new_module": {"hold_doubtful": 0, **b["agent"]["new_module"]}} if "mono" in cond else {})
+        for k in changed:
+            b["agent"].pop(k)
         assert (a["agent"], a["schedule"]) == (b["agent"], b["schedule"])
+    for cond, (section, key, value) in [("multi_sched_without_returns", ("planner", "return_weight", 0.0)),
+                                        ("multi_sched_without_outcome_run", ("gate", "outcome_alarm", None)),
+                                        ("multi_sched_without_opening", ("opening", "action", None))]:  # fmt: skip
+        a = condition_config(base, cond, 1, Path("o"))["agent"]
+        assert a[section] == {**base["agent"][section], key: value}
+        assert {k: v for k, v in a.items() if k != section} == {k: v for k, v in base["agent"].items() if k != section}

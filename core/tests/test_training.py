@@ -139,8 +139,6 @@ def test_fig7_conditions_are_changes_of_the_base_config():
     assert bayes["agent"]["gate"] == {"kind": "bayes", "min_known": 3} and bayes["seed"] == 7
     nosched = condition_config(base, "multi_nosched_bayes", 0, Path("out"))
     assert nosched["schedule"] == [{"trials": 8, "opponent": "random", "choices": ["a", "b"]}]
-    dither = condition_config(base, "mono_sched_dither", 0, Path("out"))["agent"]
-    assert dither["planner"] == {"kind": "dp", "epsilon": 0.1, "epsilon_visits": 100} and dither["max_modules"] == 1
-    loops = condition_config(base, "multi_sched_selfloops", 0, Path("out"))["agent"]["gate"]
-    assert loops == {**base["agent"]["gate"], "state_changes": False}
+    mono = condition_config(base, "mono_nosched", 0, Path("out"))["agent"]
+    assert mono["max_modules"] == 1 and mono["new_module"] == {"enabled": False} and mono["gate"] == base["agent"]["gate"]
     assert base["agent"]["gate"]["state_changes"] is True  # the base is not modified

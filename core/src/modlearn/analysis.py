@@ -21,17 +21,19 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-def mean_ci95(values: list[float]) -> tuple[float, float]:
-    """95% interval of the mean of per-seed values (t-distribution; a point for one seed)."""
+def mean_ci95(values: list[float], *, resamples: int = 10_000) -> tuple[float, float]:
+    """95% interval of the mean of per-seed values: the percentile bootstrap over the seeds
+    (Efron and Tibshirani 1993, ch. 13; seeded, so a summary is reproduced exactly). It stays
+    inside the values' range, so an interval of success rates stays inside [0, 1]; a point for
+    one seed."""
     x = np.asarray(values, dtype=float)
     if len(x) < 2:
         m = float(x.mean()) if len(x) else float("nan")
         return (m, m)
-    from math import sqrt
-
-    t = {2: 12.71, 3: 4.30, 4: 3.18, 5: 2.78, 6: 2.57, 7: 2.45, 8: 2.36, 9: 2.31, 10: 2.26}.get(len(x), 2.0)
-    half = t * x.std(ddof=1) / sqrt(len(x))
-    return (float(x.mean() - half), float(x.mean() + half))
+    rng = np.random.default_rng(0)
+    means = x[rng.integers(0, len(x), size=(resamples, len(x)))].mean(axis=1)
+    lo, hi = np.percentile(means, [2.5, 97.5])
+    return (float(lo), float(hi))
 
 
 def expand(selected: list[list[int]]) -> list[int]:
@@ -143,8 +145,12 @@ def summarize_run(records: list[dict[str, Any]], *, window: int = 10) -> dict[st
     fs, steps = false_switches(last_stage, mapping)
     lat = switch_latencies(last_stage, mapping)
     trial_acc, split = trial_selection(last_stage)
+    half = records[len(records) // 2 :]
     return {
         "stages": stages,
+        # over the second half of the trials: without the schedule, the trials of the paper's stage 3
+        "second_half": {"trials": [half[0]["trial"], half[-1]["trial"]] if half else None,
+                        "success": sum(r["success"] for r in half) / len(half) if half else None},  # fmt: skip
         "final_modules": records[-1]["modules"] if records else 0,
         "modules_added_at_trials": added,
         "new_module_delay_trials": delay,

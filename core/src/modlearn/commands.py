@@ -224,9 +224,7 @@ def fig7_command(
     first_seed: Annotated[int, typer.Option(min=0, help="the first seed (seeds first .. first + N - 1)")] = 0,
     output: Annotated[Path, typer.Option("--out", help="output folder")] = Path("runs/fig7"),
     conditions: Annotated[str, typer.Option(help="comma list of conditions")] = (
-        "multi_sched,mono_sched,multi_nosched,mono_nosched,oracle_sched,oracle_step_sched,multi_sched_bayes,"
-        "multi_nosched_bayes,multi_sched_noopening,mono_sched_noopening,oracle_sched_noopening,multi_sched_dither,"
-        "mono_sched_dither,oracle_sched_dither,multi_sched_selfloops"
+        "multi_sched,mono_sched,multi_nosched,oracle_sched,multi_sched_bayes,multi_nosched_bayes,multi_sched_paper"
     ),
     workers: Annotated[int, typer.Option(min=1, help="parallel processes")] = os.cpu_count() or 1,
     executor: Annotated[str, typer.Option(help="local or ray (RAY_ADDRESS or --ray-address)")] = "local",

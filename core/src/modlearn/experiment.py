@@ -27,12 +27,6 @@ from modlearn.registry import did_you_mean
 from modlearn.training import CONFIG, PROGRESS, TrainingInterrupted, checkpoint_folder, read_metrics, train
 
 MONO = {"agent": {"max_modules": 1, "new_module": {"enabled": False}}}
-#: the ``*_noopening`` conditions: acting from a trial's first step and putting every trial into its
-#: module's model at once (section 3's agent; the rest of the base config unchanged)
-NO_OPENING = {"agent": {"opening": {"action": None}, "new_module": {"hold_doubtful": 0}}}
-#: the ``*_dither`` conditions: epsilon-greedy exploration (0.1, fading with the state's visits) on top
-#: of the model's own (a pair never tried is worth ``unknown_value``)
-DITHER = {"agent": {"planner": {"epsilon": 0.1, "epsilon_visits": 100}}}
 ORACLE = {"agent": {"gate": {"kind": "oracle"}}}
 
 
@@ -57,31 +51,18 @@ def _no_schedule(base: dict[str, Any]) -> dict[str, Any]:
     return {"schedule": [stage]}
 
 
-def _robust(base: dict[str, Any]) -> dict[str, Any]:
-    """Planner ``dp_robust`` with return-corrected values (``return_weight`` 1) in place of the
-    base's planner, keeping the base's planner settings (docs/results-base-learner.md)."""
-    planner = base.get("agent", {}).get("planner", {})
-    return {"agent": {"planner": {**planner, "kind": "dp_robust", "return_weight": 1.0}}}
+def _paper(base: dict[str, Any]) -> dict[str, Any]:
+    """The paper's agent as written (sections 3.2-3.4): planner ``dp`` on the count model (eq. 3,
+    the base's gamma and exploration), gate ``paper`` (section 3.3's selection, section 3.4's
+    "all gating signals are small"), acting from a trial's first step, every trial in its
+    module's model at once."""
+    planner = {k: v for k, v in base.get("agent", {}).get("planner", {}).items() if k in ("gamma", "epsilon")}
+    return {"agent": {"planner": {"kind": "dp", **planner}, "gate": {"kind": "paper"},
+                      "opening": {"action": None}, "new_module": {"hold_doubtful": 0}}}  # fmt: skip
 
 
-#: the ``*_robust_noopening`` conditions' gate: the new-module test also finds a module wrong after
-#: a run of failed trials where it used to succeed (the trial-fit evidence's ``outcome_alarm``, at
-#: the ``fit`` gate's own ``alarm_llr``)
-OUTCOME_RUN = {"agent": {"gate": {"outcome_alarm": 20.0}}}
-
-
-def _robust_noopening(base: dict[str, Any]) -> dict[str, Any]:
-    """Return-corrected values (:func:`_robust`), no opening (:data:`NO_OPENING`), the outcome run."""
-    return _merge(_merge(_robust(base), NO_OPENING), OUTCOME_RUN)
-
-
-def _robust_open2(base: dict[str, Any]) -> dict[str, Any]:
-    """:func:`_robust_noopening` with the base's opening held only once the agent has two modules."""
-    opening = base.get("agent", {}).get("opening", {})
-    return _merge(_robust_noopening(base), {"agent": {"opening": {**opening, "min_modules": 2}}})
-
-
-#: Fig. 7's conditions as changes to the base config (``None`` = the schedule is replaced).
+#: Fig. 7's conditions as changes to the base config. The ``*_paper`` conditions are the paper's
+#: agent as written; the ``multi_sched_without_*`` ones take one part out of the base learner.
 FIG7_CONDITIONS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "multi_sched": lambda base: {},
     "mono_sched": lambda base: MONO,
@@ -89,31 +70,15 @@ FIG7_CONDITIONS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "mono_nosched": lambda base: _merge(_no_schedule(base), MONO),
     "oracle_sched": lambda base: ORACLE,
     "oracle_step_sched": lambda base: {"agent": {"gate": {"kind": "oracle_step"}}},
-    "multi_sched_noopening": lambda base: NO_OPENING,
-    "mono_sched_noopening": lambda base: _merge(NO_OPENING, MONO),
-    "oracle_sched_noopening": lambda base: _merge(NO_OPENING, ORACLE),
-    "multi_sched_dither": lambda base: DITHER,
-    "mono_sched_dither": lambda base: _merge(DITHER, MONO),
-    "oracle_sched_dither": lambda base: _merge(DITHER, ORACLE),
-    "multi_sched_selfloops": lambda base: {"agent": {"gate": {"state_changes": False}}},
     "multi_sched_bayes": _bayes,
     "multi_nosched_bayes": lambda base: _merge(_no_schedule(base), _bayes(base)),
-    "multi_sched_robust": _robust,
-    "mono_sched_robust": lambda base: _merge(_robust(base), MONO),
-    "oracle_sched_robust": lambda base: _merge(_robust(base), ORACLE),
-    "multi_nosched_robust": lambda base: _merge(_no_schedule(base), _robust(base)),
-    "multi_sched_bayes_robust": lambda base: _merge(_robust(base), _bayes(base)),
-    "multi_nosched_bayes_robust": lambda base: _merge(_merge(_no_schedule(base), _robust(base)), _bayes(base)),
-    "multi_sched_robust_noopening": _robust_noopening,
-    "mono_sched_robust_noopening": lambda base: _merge(_robust_noopening(base), MONO),
-    "oracle_sched_robust_noopening": lambda base: _merge(_robust_noopening(base), ORACLE),
-    "multi_sched_robust_open2": _robust_open2,
-    "oracle_sched_robust_open2": lambda base: _merge(_robust_open2(base), ORACLE),
-    "multi_nosched_robust_open2": lambda base: _merge(_no_schedule(base), _robust_open2(base)),
-    "oracle_step_sched_robust_noopening": lambda base: _merge(
-        _robust_noopening(base), {"agent": {"gate": {"kind": "oracle_step"}}}
-    ),
-    "multi_nosched_robust_noopening": lambda base: _merge(_no_schedule(base), _robust_noopening(base)),
+    "multi_sched_paper": _paper,
+    "mono_sched_paper": lambda base: _merge(_paper(base), MONO),
+    "oracle_sched_paper": lambda base: _merge(_paper(base), ORACLE),
+    "multi_nosched_paper": lambda base: _merge(_no_schedule(base), _paper(base)),
+    "multi_sched_without_returns": lambda base: {"agent": {"planner": {"return_weight": 0.0}}},
+    "multi_sched_without_outcome_run": lambda base: {"agent": {"gate": {"outcome_alarm": None}}},
+    "multi_sched_without_opening": lambda base: {"agent": {"opening": {"action": None}}},
 }
 
 
@@ -327,12 +292,18 @@ def summarize_condition(run_dirs: list[Path], window: int) -> dict[str, Any]:
         stages.append({"trials": per_seed[0]["stages"][i]["trials"], "success_mean": float(np.mean(vals)),
                        "success_ci95": [lo, hi], "success_per_seed": vals})  # fmt: skip
 
+    halves = [s["second_half"]["success"] for s in per_seed]
+    lo, hi = mean_ci95(halves)
+    second_half = {"trials": per_seed[0]["second_half"]["trials"], "success_mean": float(np.mean(halves)),
+                   "success_ci95": [lo, hi], "success_per_seed": halves}  # fmt: skip
+
     def mean_of(key: str) -> float | None:
         vals = [s[key] for s in per_seed if s[key] is not None]
         return float(np.mean(vals)) if vals else None
 
     return {
         "stages": stages,
+        "second_half": second_half,
         "final_modules": [s["final_modules"] for s in per_seed],
         "new_module_delay_trials": [s["new_module_delay_trials"] for s in per_seed],
         "stage3_selection_accuracy": mean_of("last_stage_selection_accuracy"),

@@ -108,7 +108,12 @@ class TrialFit:
         self.total = np.append(self.total, 0.0)
         self._prev_leaned = np.append(self._prev_leaned, False)
         self._steps_selected = np.append(self._steps_selected, 0)
-        # a module was added: the outcome runs that called for it are spent
+        # a module was added: every module is young again. Each module's norms were learned from
+        # the trials it was selected for; with one more module that choice, and the agent's way
+        # of acting (the opening), change, so the old norms no longer say what "right" looks like
+        self.trials_selected = [0] * self.n_modules
+        self.n_learned = [0] * self.n_modules
+        # the outcome runs that called for it are spent
         self.outcome_cusum = np.zeros(self.n_modules)
         self._outcome_llr = np.zeros(self.n_modules)
 
