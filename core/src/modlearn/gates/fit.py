@@ -1,4 +1,4 @@
-"""Gate ``fit``: section 3.3's selection, and a module is added when the trial's evidence shows
+"""Gate ``fit``: section 3.3's selection (one change, below), and a module is added when the trial's evidence shows
 every module wrong for the current situation (:class:`~modlearn.gates.evidence.TrialFit`).
 
 The selection is the ``paper`` gate's, log g_i = lambda sum_t p_i^t over the last T transitions,
@@ -9,6 +9,13 @@ lead that outweighs the one transition that shows the blocker's side. With ``sta
 step that leaves the state unchanged adds nothing to the window, and a change s -> s' scores the
 probability that, when the state changes, it changes to s':
 p_i^t = P_i(s' | s, a) / (1 - P_i(s | s, a)) (:attr:`GateInput.stay_prob`).
+
+One change to the selection: a module that the trial's own evidence has shown wrong (its LLR
+past ``alarm_llr`` and its known pairs agreeing, :meth:`TrialFit.condemned`) is not
+selected again in that trial while some module is not shown wrong. Otherwise, where a module
+meets states new to every module (the old module relearning its start after the opening), the
+window can hand the steps back to a module already shown wrong, which then acts, and learns,
+in the other situation.
 
 Section 3.4's "all gating signals are small" is decided per module by :class:`TrialFit`'s
 log-likelihood ratio (wrong : right) summed over the trial (the opponent keeps its policy within
@@ -41,7 +48,8 @@ class FitGateConfig(FitConfig, WindowConfig):
 
 
 class FitGate(Gate):
-    """Section 3.3's selection with the trial-fit test of section 3.4 (see the module's doc)."""
+    """Section 3.3's selection (but for modules shown wrong in the trial) with the trial-fit test of
+    section 3.4 (see the module's doc)."""
 
     kind: ClassVar[str] = "fit"
     Config = FitGateConfig
@@ -76,7 +84,13 @@ class FitGate(Gate):
             stay = np.asarray(observation.stay_prob, dtype=float)
             self._window.steps.append((np.clip(p / np.maximum(1.0 - stay, 1e-12), 0.0, 1.0), seen))
         log_g = self._window.log_g(c.lam, len(p))
-        self.selected = self._window.select(log_g, self.selected)
+        # a module the trial's own evidence has shown wrong (its LLR past alarm_llr, its known pairs
+        # agreeing) is not selected again in the trial while another module is not
+        shown = (self._fit.evidence() > c.alarm_llr) & self._fit.condemned()
+        if shown.any() and not shown.all():
+            self.selected = self._window.select(np.where(shown, -np.inf, log_g), self.selected)
+        else:
+            self.selected = self._window.select(log_g, self.selected)
         self._fit.note_selected(self.selected)
         self._fit.llr(observation)
         all_bad = bool(np.all(self._fit.mature()) and np.all(self._fit.wrong(c.alarm_llr)))
