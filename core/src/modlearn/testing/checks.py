@@ -3,13 +3,32 @@
 from __future__ import annotations
 
 import json
+import math
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from modlearn.hardware import (
+    ZERO,
+    Actuated,
+    BodyVelocity,
+    Drive,
+    DriveLimits,
+    DriveStatus,
+    HardwareComponent,
+    HardwareError,
+    Health,
+    LifecycleError,
+    LifecycleState,
+    Observation,
+    Perception,
+    SafeDrive,
+    SimClock,
+    within_limits,
+)
 from modlearn.interfaces import (
     Environment,
     Gate,
@@ -364,3 +383,359 @@ def check_gate(make: Callable[[], Gate], *, steps: int = 60) -> None:
     twin.load_state_dict(state)
     if twin.current() != gate.current():
         raise _fail(gate, "load_state_dict(state_dict()) must restore the selection")
+
+
+# --- hardware: the lifecycle -----------------------------------------------------------------
+
+_ON_GRAPH = {
+    LifecycleState.UNCONFIGURED: ("configure",),
+    LifecycleState.INACTIVE: ("activate", "cleanup"),
+    LifecycleState.ACTIVE: ("deactivate",),
+}
+
+
+def _expect_state(c: HardwareComponent, state: LifecycleState, after: str) -> None:
+    if c.lifecycle is not state:
+        raise _fail(c, f"after {after} the lifecycle must be {state.value}, not {c.lifecycle.value}")
+
+
+def _check_off_graph(c: HardwareComponent) -> None:
+    """Every transition not on the lifecycle graph from the current state raises LifecycleError
+    and leaves the state as it was."""
+    state = c.lifecycle
+    for name in ("configure", "activate", "deactivate", "cleanup"):
+        if name in _ON_GRAPH[state]:
+            continue
+        try:
+            getattr(c, name)()
+        except LifecycleError:
+            pass
+        else:
+            raise _fail(c, f"{name}() in state {state.value} must raise LifecycleError (not on the lifecycle graph)")
+        _expect_state(c, state, f"a refused {name}()")
+
+
+def _check_close(c: HardwareComponent) -> None:
+    c.close()
+    _expect_state(c, LifecycleState.UNCONFIGURED, "close()")
+    c.close()  # safe twice
+    _expect_state(c, LifecycleState.UNCONFIGURED, "a second close()")
+
+
+# --- drive -----------------------------------------------------------------------------------
+
+#: floats a velocity command may hold: the non-finite ones must be refused, the huge and odd
+#: finite ones limited before they reach the device
+ADVERSARIAL_FLOATS = (math.nan, math.inf, -math.inf, 1e308, -1e308, 1.7976931348623157e308, 5e-324, -0.0)
+
+
+def adversarial_velocities(n_random: int = 40, seed: int = 0) -> list[BodyVelocity]:
+    """Velocity commands built from :data:`ADVERSARIAL_FLOATS`: each value alone in each
+    component, all three components at once, and ``n_random`` seeded mixes with ordinary values."""
+    out = []
+    for v in ADVERSARIAL_FLOATS:
+        out += [BodyVelocity(v, 0.0, 0.0), BodyVelocity(0.0, v, 0.0), BodyVelocity(0.0, 0.0, v),
+                BodyVelocity(v, -v, v)]  # fmt: skip
+    pool = ADVERSARIAL_FLOATS + (0.0, 0.3, -0.5, 2.0, -40.0)
+    rng = np.random.default_rng(seed)
+    out += [BodyVelocity(*(float(pool[i]) for i in rng.integers(0, len(pool), size=3))) for _ in range(n_random)]
+    return out
+
+
+class _DriveProbe:
+    """One drive on simulated time: cycles, and what reached the device after each."""
+
+    def __init__(self, drive: Drive, clock: SimClock, sent: Callable[[], Any] | None, dt: float, tol: float) -> None:
+        self.drive, self.clock, self.sent, self.dt, self.tol = drive, clock, sent, dt, tol
+        limits = getattr(drive.config, "limits", None)
+        self.limits = limits if isinstance(limits, DriveLimits) else None
+        speed = 0.2 if self.limits is None else min(0.2, self.limits.max_speed / 4)
+        self.v0 = BodyVelocity(speed, 0.0, 0.0)
+        accel = 3.0 if self.limits is None else self.limits.max_accel
+        self.settle = math.ceil(speed / accel / dt) + 5  # cycles to reach v0 from rest
+
+    def fail(self, promise: str) -> AssertionError:
+        return _fail(self.drive, promise)
+
+    def status(self) -> DriveStatus:
+        st = self.drive.status()
+        if not isinstance(st, DriveStatus):
+            raise self.fail(f"status() must return a DriveStatus, got {type(st).__name__}")
+        if not isinstance(st.health, Health) or not isinstance(st.estop, bool):
+            raise self.fail("status().health must be a Health and status().estop a bool")
+        od = st.odometry
+        values = (*st.wheel_speeds, *st.wheel_commands, od.x, od.y, od.theta, *od.velocity.as_tuple())
+        if not all(math.isfinite(float(v)) for v in values):
+            raise self.fail(f"status() must hold finite wheel speeds, wheel commands and odometry, got {st}")
+        return st
+
+    def observe(self) -> tuple[float, float, float]:
+        """One camera period later, after read(now): the velocity that reached the device."""
+        self.clock.advance(self.dt)
+        self.drive.read(self.clock())
+        got = self.sent() if self.sent is not None else self.drive.status().odometry.velocity
+        v = got.as_tuple() if isinstance(got, BodyVelocity) else (0.0, 0.0, 0.0) if got is None else tuple(got)
+        v = tuple(float(x) for x in v)
+        if not all(math.isfinite(x) for x in v):
+            raise self.fail(f"a non-finite velocity {v} reached the device")
+        if self.limits is not None and not within_limits(v, self.limits, rel=self.tol):  # type: ignore[arg-type]
+            raise self.fail(f"the velocity {v} reached the device, outside config.limits "
+                            f"(max_speed {self.limits.max_speed}, max_omega {self.limits.max_omega})")  # fmt: skip
+        return v  # type: ignore[return-value]
+
+    def cycle(self, velocity: BodyVelocity | None = None, *, kick: bool = False) -> tuple[float, float, float]:
+        """observe, then command ``velocity`` (None: no command) and write(now)."""
+        v = self.observe()
+        if velocity is not None:
+            self.drive.command(velocity, kick=kick)
+        self.drive.write(self.clock())
+        self.status()
+        return v
+
+    def run(self, velocity: BodyVelocity | None, n: int | None = None, **kw: Any) -> tuple[float, float, float]:
+        for _ in range((n or self.settle) - 1):
+            self.cycle(velocity, **kw)
+        return self.cycle(velocity, **kw)
+
+    def moving(self, v: tuple[float, float, float]) -> bool:
+        return v[0] >= 0.5 * self.v0.vx
+
+    def expect_moving(self, v: tuple[float, float, float], promise: str) -> None:
+        if not self.moving(v):
+            raise self.fail(f"{promise}: the device got {v} after commanding {self.v0.as_tuple()}")
+
+    def expect_stopped(self, v: tuple[float, float, float], promise: str) -> None:
+        if max(abs(x) for x in v) > 1e-6:
+            raise self.fail(f"{promise}: the device got {v}")
+
+    def write_refused(self, when: str) -> None:
+        try:
+            self.drive.write(self.clock())
+        except LifecycleError:
+            return
+        raise self.fail(f"write() {when} must raise LifecycleError: nothing reaches the device before activate()")
+
+
+def check_drive(
+    make: Callable[[SimClock], Drive],
+    *,
+    sent: Callable[[], Any] | None = None,
+    dt: float = 0.02,
+    tol: float = 1e-6,
+) -> None:
+    """Check the :class:`~modlearn.hardware.Drive` contract (and :class:`~modlearn.hardware.SafeDrive`'s,
+    for a drive built on it) on simulated time.
+
+    ``make(clock)`` is called once and must build an unconfigured drive whose time is ``clock``
+    (a :class:`~modlearn.hardware.SimClock`; the check passes ``now = clock()`` to ``read`` and
+    ``write`` and advances it by ``dt`` per cycle), talking to a simulated device on that clock.
+    What reached the device is ``sent()`` after each ``read`` (a :class:`BodyVelocity` or
+    ``(vx, vy, omega)`` decoded from what the device last received; ``None``: nothing yet),
+    by default ``status().odometry.velocity`` (right for a device that moves as commanded).
+    It must be finite and, when ``config.limits`` is a :class:`DriveLimits`, inside the limits
+    (up to the relative ``tol``: the wire's rounding). The watchdog's timeout is
+    ``config.watchdog_s``; a drive with ``supervise(now)`` gets it every ``watchdog_s / 4``
+    while the control loop is stalled, as its transport thread would call it.
+    """
+    clock = SimClock(100.0)
+    drive = make(clock)
+    if not isinstance(drive, Drive):
+        raise _fail(drive, "is not a modlearn.hardware.Drive")
+    watchdog_s = getattr(drive.config, "watchdog_s", None)
+    if not isinstance(watchdog_s, float | int) or not 0 < watchdog_s < math.inf:
+        raise _fail(drive, "config.watchdog_s must be a positive number of seconds (the host watchdog)")
+    safe = isinstance(drive, SafeDrive)
+    probe = _DriveProbe(drive, clock, sent, dt, tol)
+    try:
+        _drive_lifecycle(probe, safe)
+        _drive_commands(probe)
+        _drive_stops(probe, safe)
+        _drive_watchdog(probe, float(watchdog_s), safe)
+        _check_close(drive)
+        drive.configure()
+        drive.activate()
+        _expect_state(drive, LifecycleState.ACTIVE, "close(), configure() and activate() (the lifecycle again)")
+        probe.status()
+        drive.deactivate()
+        drive.cleanup()
+        _expect_state(drive, LifecycleState.UNCONFIGURED, "deactivate() and cleanup()")
+    finally:
+        drive.close()
+
+
+def _drive_lifecycle(p: _DriveProbe, safe: bool) -> None:
+    d = p.drive
+    _expect_state(d, LifecycleState.UNCONFIGURED, "construction")
+    _check_off_graph(d)
+    p.write_refused("before configure()")
+    d.configure()
+    _expect_state(d, LifecycleState.INACTIVE, "configure()")
+    _check_off_graph(d)
+    p.status()
+    try:
+        d.command(p.v0)  # a drive may refuse it (LifecycleError) or keep it: it must not be sent
+    except LifecycleError:
+        pass
+    p.write_refused("while INACTIVE")
+    d.activate()
+    _expect_state(d, LifecycleState.ACTIVE, "activate()")
+    _check_off_graph(d)
+    if safe:
+        p.expect_stopped(p.run(None, 5), "a target commanded before activate() must not move the drive after it "
+                                         "(SafeDrive's on_activate starts with _rearm())")  # fmt: skip
+    p.expect_moving(p.run(p.v0), "the drive must move on command() (if it does, pass sent= to show what "
+                                 "reaches the device)")  # fmt: skip
+
+
+def _drive_commands(p: _DriveProbe) -> None:
+    d = p.drive
+    for v in adversarial_velocities():
+        if v.is_finite():
+            d.command(v)
+        else:
+            try:
+                d.command(v)
+            except ValueError:
+                pass
+            else:
+                raise p.fail(f"command({v}) must raise ValueError (a non-finite value)")
+        p.cycle()
+    p.expect_moving(p.run(p.v0), "the drive must move on command() after the adversarial commands")
+    try:
+        d.command(BodyVelocity(math.nan, 0.0, 0.0))
+    except ValueError:
+        pass
+    else:
+        raise p.fail("command(BodyVelocity(nan, 0, 0)) must raise ValueError")
+    p.expect_moving(p.run(None), "a refused command must leave the previous target in place")
+
+
+def _drive_stops(p: _DriveProbe, safe: bool) -> None:
+    d = p.drive
+    d.stop()
+    p.expect_stopped(p.observe(), "stop() must send zero velocity at once (before the next write)")
+    p.expect_stopped(p.run(None, 5), "stop() must leave the drive stopped until the next command")
+    p.expect_moving(p.run(p.v0), "after stop() a new command must move the drive again (stop() is not latched)")
+
+    kicks = p.status().kicks
+    d.estop("check_drive")
+    p.expect_stopped(p.observe(), "estop() must send zero velocity at once (before the next write)")
+    if not p.status().estop:
+        raise p.fail("status().estop must be True after estop()")
+    p.expect_stopped(p.run(p.v0, kick=True), "a latched e-stop must keep the drive stopped whatever is commanded")
+    if p.status().kicks != kicks:
+        raise p.fail("no kick may fire while e-stopped")
+    try:
+        d.clear_estop()
+    except LifecycleError:
+        pass
+    else:
+        raise p.fail("clear_estop() while ACTIVE must raise LifecycleError")
+    if not p.status().estop:
+        raise p.fail("a refused clear_estop() must leave the e-stop latched")
+    d.deactivate()
+    if safe:
+        try:
+            d.activate()
+        except (LifecycleError, HardwareError):
+            pass
+        else:
+            raise p.fail("activate() with the e-stop latched must be refused (clear_estop() first)")
+        _expect_state(d, LifecycleState.INACTIVE, "a refused activate()")
+    if not p.status().estop:
+        raise p.fail("the e-stop must stay latched through deactivate()")
+    d.clear_estop()
+    if p.status().estop:
+        raise p.fail("clear_estop() while INACTIVE must release the e-stop")
+    d.activate()
+    p.expect_moving(p.run(p.v0), "after clear_estop() and activate() the drive must move on command() again")
+
+
+def _drive_watchdog(p: _DriveProbe, watchdog_s: float, safe: bool) -> None:
+    d = p.drive
+    supervise = getattr(d, "supervise", None)
+    end = p.clock() + 2 * watchdog_s
+    while p.clock() < end:  # the control loop stalls: no write
+        p.clock.advance(watchdog_s / 4)
+        if callable(supervise):
+            supervise(p.clock())
+    p.expect_stopped(p.observe(), f"the watchdog must stop the drive when no write() came for watchdog_s "
+                                  f"({watchdog_s} s)")  # fmt: skip
+    if safe and p.status().counters.get("watchdog_trips", 0) < 1:
+        raise p.fail("a watchdog stop must be counted in status().counters['watchdog_trips']")
+
+
+# --- perception ------------------------------------------------------------------------------
+
+
+def _check_observation(p: Perception, obs: Any, where: str) -> Observation:
+    if not isinstance(obs, Observation):
+        raise _fail(p, f"{where} must return an Observation, got {type(obs).__name__}")
+    s = obs.state
+    if isinstance(s, bool | np.bool_) or not isinstance(s, int | np.integer) or not 0 <= int(s) < p.n_states:
+        raise _fail(p, f"{where}: state {s!r} is not an int in range(n_states) = range({p.n_states})")
+    if not isinstance(obs.raw, Mapping) or not isinstance(obs.info, Mapping):
+        raise _fail(p, f"{where}: raw and info must be mappings")
+    if not all(isinstance(x, bool | np.bool_) for x in (obs.kick_ready, obs.done)):
+        raise _fail(p, f"{where}: kick_ready and done must be bools")
+    if not isinstance(obs.stamp, float | int) or not math.isfinite(obs.stamp):
+        raise _fail(p, f"{where}: stamp {obs.stamp!r} must be a finite time in seconds")
+    return obs
+
+
+def check_perception(
+    make: Callable[[], Perception], *, n_states: int | None = None, frames: int = 30, dt: float = 0.033, seed: int = 0
+) -> None:
+    """Check the :class:`~modlearn.hardware.Perception` contract.
+
+    ``make()`` must build an unconfigured perception (for ``n_states`` states, when given). The
+    check runs the lifecycle, ``reset(seed=seed)`` and ``frames`` cycles of ``read(now)`` and
+    ``observe()`` on a :class:`~modlearn.hardware.SimClock` advanced by ``dt`` (an
+    :class:`~modlearn.hardware.Actuated` perception first gets ``actuate(ZERO, 0, dt)``), starting
+    an episode again with ``reset`` when an observation is ``done``.
+    """
+    p = make()
+    if not isinstance(p, Perception):
+        raise _fail(p, "is not a modlearn.hardware.Perception")
+    n = getattr(p, "n_states", None)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise _fail(p, "'n_states' must be a positive int")
+    if n_states is not None and n != n_states:
+        raise _fail(p, f"n_states is {n}, configured {n_states}")
+    try:
+        _expect_state(p, LifecycleState.UNCONFIGURED, "construction")
+        _check_off_graph(p)
+        p.configure()
+        _expect_state(p, LifecycleState.INACTIVE, "configure()")
+        _check_off_graph(p)
+        p.activate()
+        _expect_state(p, LifecycleState.ACTIVE, "activate()")
+        _check_off_graph(p)
+        _perception_frames(p, frames, dt, seed)
+        _check_close(p)
+        p.configure()
+        p.activate()
+        _check_observation(p, p.reset(seed=seed), "reset() after the lifecycle ran again")
+    finally:
+        p.close()
+
+
+def _perception_frames(p: Perception, frames: int, dt: float, seed: int) -> None:
+    clock = SimClock()
+    obs = _check_observation(p, p.reset(seed=seed), "reset()")
+    stamp = obs.stamp
+    for k in range(frames):
+        clock.advance(dt)
+        if isinstance(p, Actuated):
+            p.actuate(ZERO, 0, dt)
+        p.read(clock())
+        obs = _check_observation(p, p.observe(), "observe()")
+        again = p.observe()
+        if again is not obs and (again.state, again.stamp, again.done) != (obs.state, obs.stamp, obs.done):
+            raise _fail(p, "observe() must return the observation of the last read(): twice the same without a read")
+        if obs.stamp < stamp:
+            raise _fail(p, f"observation stamps must not go back ({obs.stamp} after {stamp})")
+        stamp = obs.stamp
+        if obs.done:
+            obs = _check_observation(p, p.reset(seed=seed + k + 1), "reset() after a done observation")
+            stamp = obs.stamp
