@@ -1,4 +1,5 @@
-"""The contract checks. Each takes a zero-argument factory, so it can build fresh instances."""
+"""The contract checks. Each takes a factory, so it can build fresh instances: a zero-argument one,
+but for :func:`check_drive`, whose factory takes the :class:`~modlearn.hardware.SimClock` to run on."""
 
 from __future__ import annotations
 
