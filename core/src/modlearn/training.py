@@ -21,10 +21,11 @@ import numpy as np
 import yaml
 
 from modlearn.config import RANDOM, ConfigError, validate_config
-from modlearn.interfaces import Environment, Outcome
+from modlearn.interfaces import Environment
 from modlearn.io import atomic_write, file_sha256
 from modlearn.learner import AGENT_FILE, CHECKPOINT_VERSION, ModularAgent, derive_seed
 from modlearn.plugins import Plugins, get_plugins
+from modlearn.rollout import rollout
 
 METRICS = "metrics.jsonl"
 CONFIG = "config.yaml"
@@ -77,53 +78,6 @@ def run_length(seq: list[int]) -> list[list[int]]:
         else:
             out.append([x, 1])
     return out
-
-
-class Episode(NamedTuple):
-    """What one :func:`rollout` gave."""
-
-    outcome: Outcome
-    reward: float  #: the sum of the step rewards
-    steps: int
-    selected: list[int]  #: the module selected at each step
-    added_at: list[int]  #: the steps (1-based) at which a module was added
-    simulation_s: float  #: seconds spent in ``env.step``
-    gating_s: float  #: seconds spent in ``agent.observe`` (scoring, gate, storing)
-
-
-def rollout(
-    env: Environment, agent: ModularAgent, trial: int, opponent: str, reset_seed: int, *,
-    explore: bool = True, max_steps: int | None = None,
-) -> Episode:  # fmt: skip
-    """One trial of ``agent`` in ``env``: reset with the opponent, then act, step and observe
-    until the trial ends (or ``max_steps``, a truncation). The caller ends the trial
-    (:meth:`ModularAgent.end_trial`) if the agent learns."""
-    state, info = env.reset(seed=reset_seed, options={"opponent_policy": opponent})
-    agent.begin_trial(trial, opponent)
-    selected: list[int] = []
-    added: list[int] = []
-    total_reward, steps, gate_time, sim_time = 0.0, 0, 0.0, 0.0
-    while True:
-        action = agent.act(state, explore=explore)
-        ts = time.perf_counter()
-        nxt, reward, terminated, truncated, info = env.step(action)
-        tg = time.perf_counter()
-        sim_time += tg - ts
-        steps += 1
-        if max_steps is not None and steps >= max_steps and not terminated:
-            truncated = True
-        res = agent.observe(state, action, nxt, reward, terminated)
-        gate_time += time.perf_counter() - tg
-        if res.added_module:
-            added.append(steps)
-        selected.append(res.selected)
-        total_reward += float(reward)
-        state = nxt
-        if terminated or truncated:
-            outcome = Outcome(info["outcome"]) if terminated or info["outcome"] else Outcome.TIMEOUT
-            if not terminated and outcome is Outcome.NONE:
-                outcome = Outcome.TIMEOUT
-            return Episode(outcome, total_reward, steps, selected, added, sim_time, gate_time)
 
 
 def run_trial(

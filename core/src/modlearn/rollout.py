@@ -1,0 +1,71 @@
+"""One trial of an agent: begin the trial, act, step, observe until it ends. Training and
+evaluation (:mod:`modlearn.training`) step an :class:`~modlearn.interfaces.Environment`."""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+
+from modlearn.interfaces import Outcome
+
+if TYPE_CHECKING:
+    from modlearn.learner import ModularAgent
+
+
+class Stepper(Protocol):
+    """What :func:`rollout` steps: ``reset`` and ``step`` as an
+    :class:`~modlearn.interfaces.Environment` has them (``info["outcome"]`` an :class:`Outcome`)."""
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[int, dict[str, Any]]:
+        ...
+
+    def step(self, action: int) -> tuple[int, float, bool, bool, dict[str, Any]]:
+        ...
+
+
+class Episode(NamedTuple):
+    """What one :func:`rollout` gave."""
+
+    outcome: Outcome
+    reward: float  #: the sum of the step rewards
+    steps: int
+    selected: list[int]  #: the module selected at each step
+    added_at: list[int]  #: the steps (1-based) at which a module was added
+    simulation_s: float  #: seconds spent in ``env.step``
+    gating_s: float  #: seconds spent in ``agent.observe`` (scoring, gate, storing)
+
+
+def rollout(
+    env: Stepper, agent: ModularAgent, trial: int, opponent: str | None, reset_seed: int, *,
+    explore: bool = True, max_steps: int | None = None,
+) -> Episode:  # fmt: skip
+    """One trial of ``agent`` in ``env``: reset with the opponent, then act, step and observe
+    until the trial ends (or ``max_steps``, a truncation). The caller ends the trial
+    (:meth:`ModularAgent.end_trial`) if the agent learns. An exception from ``env.step`` ends
+    it at once, unobserved."""
+    state, info = env.reset(seed=reset_seed, options={"opponent_policy": opponent})
+    agent.begin_trial(trial, opponent)
+    selected: list[int] = []
+    added: list[int] = []
+    total_reward, steps, gate_time, sim_time = 0.0, 0, 0.0, 0.0
+    while True:
+        action = agent.act(state, explore=explore)
+        ts = time.perf_counter()
+        nxt, reward, terminated, truncated, info = env.step(action)
+        tg = time.perf_counter()
+        sim_time += tg - ts
+        steps += 1
+        if max_steps is not None and steps >= max_steps and not terminated:
+            truncated = True
+        res = agent.observe(state, action, nxt, reward, terminated)
+        gate_time += time.perf_counter() - tg
+        if res.added_module:
+            added.append(steps)
+        selected.append(res.selected)
+        total_reward += float(reward)
+        state = nxt
+        if terminated or truncated:
+            outcome = Outcome(info["outcome"]) if terminated or info["outcome"] else Outcome.TIMEOUT
+            if not terminated and outcome is Outcome.NONE:
+                outcome = Outcome.TIMEOUT
+            return Episode(outcome, total_reward, steps, selected, added, sim_time, gate_time)
