@@ -13,10 +13,14 @@ Each cycle is read -> update -> write (:class:`modlearn.hardware.Robot`): the dr
 and the perception read (a simulating perception is first actuated with the drive's measured
 velocity: hardware-in-the-loop), the agent decides (a new decision when the discrete state
 changes or ``hold_max_frames`` frames passed, as in training with ``hold_action``), and the
-drive writes. Ctrl-C (SIGINT), SIGTERM, the end of ``duration_s``, a DEAD drive or any exception
-stop the wheels, deactivate and clean up both components (and stop the emulator of
-``--emulate``); a signal that comes during that stop sequence does not cut it short. The command
-then exits 130 (SIGINT) or 143 (SIGTERM) with a message.
+drive writes. The agent's side is training's and evaluation's, :func:`modlearn.rollout.rollout`,
+an episode each: :class:`RobotStepper` presents the robot as the environment it steps (a step is
+a decision, held over cycles). So the frozen agent observes each decision's transition (reward
+0.0: a robot has none) and, as in evaluation, the episode's last one (terminal unless a timeout).
+Ctrl-C (SIGINT), SIGTERM, the end of ``duration_s``, a DEAD drive or any exception stop the
+wheels, deactivate and clean up both components (and stop the emulator of ``--emulate``); a
+signal that comes during that stop sequence does not cut it short. The command then exits 130
+(SIGINT) or 143 (SIGTERM) with a message.
 
 Kicks are counted once, by the drive (kicks the device confirmed, :attr:`DriveStatus.kicks`): the
 summary's ``kicks`` and each episode's ``kicks`` (the drive's kicks during it; an episode cut
@@ -30,7 +34,7 @@ import gc
 import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,10 +44,11 @@ from pydantic import BaseModel, ConfigDict, Field, create_model
 
 from modlearn.config import _slot_union, read_yaml, validate_model
 from modlearn.hardware import Health, Observation, Robot, TernaryActions
-from modlearn.interfaces import StrictModel
+from modlearn.interfaces import Outcome, StrictModel
 from modlearn.learner import ModularAgent
 from modlearn.plugins import Plugins
 from modlearn.registry import Registry
+from modlearn.rollout import rollout
 
 
 _Strict = StrictModel  # modlearn's one strict config base: unknown keys rejected, frozen
@@ -171,6 +176,141 @@ class LoopStats:
         }
 
 
+class StopRun(Exception):  # noqa: N818 -- what happened, not an error
+    """The run ends now, in the middle of a step; ``status`` is the summary's status."""
+
+    def __init__(self, status: str) -> None:
+        super().__init__(status)
+        self.status = status
+
+
+def _perceived_outcome(info: Mapping[str, Any]) -> Outcome:
+    """The perception's ``info["outcome"]`` as an :class:`Outcome`; NONE if it names none."""
+    try:
+        return Outcome(info.get("outcome", Outcome.NONE))
+    except (TypeError, ValueError):
+        return Outcome.NONE
+
+
+def _episode_record(episode: int, obs: Observation, kicks: int) -> dict[str, Any]:
+    """An episode's entry in the summary, from the observation that ended it."""
+    outcome = obs.info.get("outcome")
+    name = getattr(outcome, "name", str(outcome)).lower()
+    return {"episode": episode, "outcome": name, "frames": obs.info.get("frames"), "kicks": kicks}
+
+
+class RobotStepper:
+    """The robot as the environment :func:`modlearn.rollout.rollout` steps: a step is one
+    decision, held over fixed-rate cycles.
+
+    A cycle: the stop checks (``stop_reason()``, then ``duration_s`` from the first step), the
+    wait for its deadline (an overrun is counted, not caught up), :meth:`Robot.sense`, the
+    agent's decision if the step ends there, :meth:`Robot.act` with the action's velocity, the
+    stats, ``on_cycle``, the DEAD check. A stop raises :class:`StopRun` at once, unobserved.
+
+    :meth:`reset` is the perception's reset with the seed (no options: the perception's config
+    names its situation). :meth:`step` finishes the cycle waiting for the action, then holds it
+    until the sensed state differs from the state it was decided in, ``hold_max_frames`` frames
+    passed (each frame without ``hold_action``) or the episode ends (the record goes to
+    ``stats.episodes``; a TIMEOUT truncates, any other end terminates); the reward is 0.0. The
+    cycle that saw an end acts on the next episode's first action. ``running``: the cycles run
+    (from the first step; the caller clears it). ``stats.selected``: ``active()`` after each
+    decision that followed an observed transition.
+
+    ``clock``: the robot's; one with a ``sleep`` (:class:`~modlearn.hardware.SimClock`) waits on
+    it, else :func:`precise_wait` (``time.perf_counter``).
+    """
+
+    def __init__(
+        self, robot: Robot, actions: TernaryActions, stats: LoopStats, *, hold_action: bool, hold_max_frames: int,
+        duration_s: float | None, stop_reason: Callable[[], str | None], active: Callable[[], int],
+        on_cycle: Callable[[LoopStats], None] | None = None, clock: Callable[[], float] = time.perf_counter,
+    ) -> None:  # fmt: skip
+        self.robot, self.actions, self.stats = robot, actions, stats
+        self.hold_action, self.hold_max_frames, self.duration_s = hold_action, hold_max_frames, duration_s
+        self.stop_reason, self.active, self.on_cycle, self.clock = stop_reason, active, on_cycle, clock
+        sleep = getattr(clock, "sleep", None)
+        self._wait = precise_wait if sleep is None else (lambda deadline: sleep(deadline - clock()))
+        self.running = False
+        self.episode = 0  #: the index of the episode in progress (or the next)
+        self.in_episode = False
+        self._start = self._last = self._deadline = 0.0
+        self._kicks0 = 0  # the drive's kicks at the episode's start
+        self._state = 0  # the state the pending action is decided in
+        self._pending: tuple[Observation, float, bool] | None = None  # the open cycle: obs, now, observed
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[int, dict[str, Any]]:
+        obs = self.robot.reset(seed=seed)
+        self.in_episode = True
+        if not self.running:  # the first episode; later ones start at the end of the one before
+            self._kicks0 = self.robot.drive.status().kicks
+        if self._pending is not None:
+            self._pending = (obs, self._pending[1], False)
+        self._state = obs.state
+        return obs.state, {**obs.info, "outcome": _perceived_outcome(obs.info)}
+
+    def step(self, action: int) -> tuple[int, float, bool, bool, dict[str, Any]]:
+        if not self.running:
+            self.running = True
+            self._start = self._last = self._deadline = self.clock()
+        if self._pending is not None:
+            obs, now, observed = self._pending
+            self._pending = None
+            if observed:  # the agent observed obs and decided
+                self.stats.selected = self.active()
+            self._act(obs, action, now)
+        held = 0
+        while True:
+            obs, now = self._sense()
+            if obs.done:
+                kicks = self.robot.drive.status().kicks
+                self.stats.episodes.append(_episode_record(self.episode, obs, kicks - self._kicks0))
+                self._kicks0 = kicks
+                self.in_episode = False
+                self.episode += 1
+                break
+            held += 1
+            if not self.hold_action or obs.state != self._state or held >= self.hold_max_frames:
+                break
+            self._act(obs, action, now)
+        self._pending = (obs, now, True)
+        self._state = obs.state
+        outcome = _perceived_outcome(obs.info)
+        truncated = obs.done and outcome is Outcome.TIMEOUT
+        return obs.state, 0.0, obs.done and not truncated, truncated, {**obs.info, "outcome": outcome}
+
+    def _sense(self) -> tuple[Observation, float]:
+        """A cycle's first half: the stop checks, the wait, the robot's sense."""
+        stats, clock = self.stats, self.clock
+        reason = self.stop_reason()
+        if reason is None and self.duration_s is not None and clock() - self._start >= self.duration_s:
+            reason = "completed"
+        if reason is not None:
+            raise StopRun(reason)
+        self._deadline += stats.period
+        if self._deadline < clock():  # overrun: do not try to catch up
+            stats.overruns += 1
+            self._deadline = clock()
+        self._wait(self._deadline)
+        now = clock()
+        stats.periods.append(now - self._last)
+        self._last = now
+        return self.robot.sense(now), now
+
+    def _act(self, obs: Observation, action: int, now: float) -> None:
+        """A cycle's second half: the drive gets ``action``, the stats, ``on_cycle``, the DEAD check."""
+        stats = self.stats
+        stats.modules_used.add(self.active())
+        result = self.robot.act(obs, self.actions.velocity(action), now)
+        stats.cycles += 1
+        stats.latencies.append(result.frame_sent - obs.stamp)
+        stats.last = result
+        if self.on_cycle is not None:
+            self.on_cycle(stats)
+        if result.status.health is Health.DEAD:
+            raise StopRun("fault: " + "; ".join(result.status.errors[-2:]))
+
+
 class Deployment:
     """A trained agent, a robot (drive + perception), optionally the drive's emulator."""
 
@@ -191,8 +331,8 @@ class Deployment:
         self.status = "not started"
         self.started = False  #: the robot was started (both components active)
         self.signal: int | None = None  #: the signal that ended the run (SIGINT, SIGTERM)
-        self._in_loop = self._stopping = False
-        self._current: int | None = None  # the episode in progress
+        self._stopping = False
+        self._steps: RobotStepper | None = None  # the run's cycles
 
     @contextlib.contextmanager
     def _stop_signals(self):
@@ -206,7 +346,8 @@ class Deployment:
         def handler(signum: int, frame: Any) -> None:
             if self.signal is None:
                 self.signal = signum
-            if not (self._in_loop or self._stopping):
+            in_loop = self._steps is not None and self._steps.running
+            if not (in_loop or self._stopping):
                 raise KeyboardInterrupt
 
         old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -237,84 +378,46 @@ class Deployment:
 
     def _run(self, stats: LoopStats, duration_s: float | None, on_cycle: Callable[[LoopStats], None] | None,
              stop: threading.Event | None) -> dict[str, Any]:  # fmt: skip
-        cfg, agent, actions = self.cfg, self.agent, self.actions
+        cfg, agent = self.cfg, self.agent
+
+        def stop_reason() -> str | None:
+            if self.signal is not None:
+                return self._signal_status()
+            return "stopped" if stop is not None and stop.is_set() else None
+
+        steps = self._steps = RobotStepper(
+            self.robot, self.actions, stats, hold_action=cfg.hold_action, hold_max_frames=cfg.hold_max_frames,
+            duration_s=duration_s, stop_reason=stop_reason, on_cycle=on_cycle, active=lambda: agent.active,
+        )  # fmt: skip
         try:
             if self.emulator is not None:
                 self.emulator.start()
             self.robot.start()
             self.started = True
             episode = 0
-            obs = self.robot.reset(seed=cfg.seed)
-            self._current = episode
-            kicks0 = self.drive.status().kicks  # the drive's kicks at the episode's start
-            agent.begin_trial(episode)
-            decided, action, held = obs.state, agent.act(obs.state, explore=cfg.explore), 0
-            start = last = time.perf_counter()
-            deadline = start
-            self._in_loop = True
             while True:
-                if self.signal is not None:
-                    self.status = self._signal_status()
-                    break
-                if stop is not None and stop.is_set():
-                    self.status = "stopped"
-                    break
-                if duration_s is not None and time.perf_counter() - start >= duration_s:
+                rollout(steps, agent, episode, None, cfg.seed + episode, explore=cfg.explore)
+                episode += 1
+                if cfg.episodes is not None and episode >= cfg.episodes:
                     self.status = "completed"
                     break
-                deadline += stats.period
-                if deadline < time.perf_counter():  # overrun: do not try to catch up
-                    stats.overruns += 1
-                    deadline = time.perf_counter()
-                precise_wait(deadline)
-                now = time.perf_counter()
-                stats.periods.append(now - last)
-                last = now
-                obs = self.robot.sense(now)
-                if obs.done:
-                    kicks = self.drive.status().kicks
-                    stats.episodes.append(self._episode_record(episode, obs, kicks - kicks0))
-                    kicks0 = kicks
-                    self._current = None
-                    episode += 1
-                    if cfg.episodes is not None and episode >= cfg.episodes:
-                        self.status = "completed"
-                        break
-                    gc.collect()
-                    obs = self.robot.reset(seed=cfg.seed + episode)
-                    self._current = episode
-                    agent.begin_trial(episode)
-                    decided, action, held = obs.state, agent.act(obs.state, explore=cfg.explore), 0
-                else:
-                    held += 1
-                    if not cfg.hold_action or obs.state != decided or held >= cfg.hold_max_frames:
-                        res = agent.observe(decided, action, obs.state, 0.0, False)
-                        stats.selected = res.selected
-                        decided, action, held = obs.state, agent.act(obs.state, explore=cfg.explore), 0
-                stats.modules_used.add(agent.active)
-                result = self.robot.act(obs, actions.velocity(action), now)
-                stats.cycles += 1
-                stats.latencies.append(result.frame_sent - obs.stamp)
-                stats.last = result
-                if on_cycle is not None:
-                    on_cycle(stats)
-                if result.status.health is Health.DEAD:
-                    self.status = "fault: " + "; ".join(result.status.errors[-2:])
-                    break
+                gc.collect()
+        except StopRun as exc:
+            self.status = exc.status
         except KeyboardInterrupt:
             self.status = self._signal_status()
         except Exception as exc:
             self.status = f"fault: {type(exc).__name__}: {exc}"
         finally:
-            self._in_loop = False
+            steps.running = False
             self._shutdown()
         summary = stats.summary()
         summary["status"] = self.status
         if self.signal is not None:
             summary["signal"] = signal.Signals(self.signal).name
         final = self.drive.status()
-        if self._current is not None:  # the run ended inside an episode
-            stats.episodes.append({"episode": self._current, "outcome": "unfinished", "frames": None, "kicks": 0})
+        if steps.in_episode:  # the run ended inside an episode
+            stats.episodes.append({"episode": steps.episode, "outcome": "unfinished", "frames": None, "kicks": 0})
         if stats.episodes:  # kicks confirmed after their episode's record (an acknowledgement in flight) count in it
             stats.episodes[-1]["kicks"] += final.kicks - sum(e["kicks"] for e in stats.episodes)
         summary["episodes"] = stats.episodes
@@ -322,11 +425,6 @@ class Deployment:
         summary["drive"] = {"health": final.health.name, "estop": final.estop, "errors": list(final.errors),
                             "counters": dict(final.counters)}  # fmt: skip
         return summary
-
-    def _episode_record(self, episode: int, obs: Observation, kicks: int) -> dict[str, Any]:
-        outcome = obs.info.get("outcome")
-        name = getattr(outcome, "name", str(outcome)).lower()
-        return {"episode": episode, "outcome": name, "frames": obs.info.get("frames"), "kicks": kicks}
 
     def _shutdown(self) -> None:
         """The stop sequence: wheels stopped, both components deactivated and cleaned up, the

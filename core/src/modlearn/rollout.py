@@ -1,5 +1,6 @@
 """One trial of an agent: begin the trial, act, step, observe until it ends. Training and
-evaluation (:mod:`modlearn.training`) step an :class:`~modlearn.interfaces.Environment`."""
+evaluation (:mod:`modlearn.training`) step an :class:`~modlearn.interfaces.Environment`, the
+deploy loop (:mod:`modlearn.deploy`) a robot presented as one (:class:`modlearn.deploy.RobotStepper`)."""
 
 from __future__ import annotations
 
