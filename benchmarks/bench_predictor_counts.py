@@ -1,5 +1,6 @@
-"""Benchmark of predictor ``counts``: per-call cost of the gate's size-1 queries, the per-trial
-update and planning model, and memory per stored transition.
+"""Benchmark of predictor ``counts``: per-call cost of ``score()`` (the learner's one call per
+module per step) and of size-1 queries, the per-trial update and planning model, and memory per
+stored transition.
 
 The last line printed is one JSON object. Usage: ``python benchmarks/bench_predictor_counts.py``.
 """
@@ -14,6 +15,7 @@ import time
 import tracemalloc
 
 import numpy as np
+from modlearn import Transition
 from modlearn_predictor_counts import CountsPredictor
 
 S, A = 61_952, 27
@@ -69,7 +71,7 @@ def main() -> None:
     bytes_per = (after - before) / n
     print(f"{n} transitions, {m.n_rows} rows, {len(m.prob)} edges; traced memory {(after - before) / 1e6:.1f} MB "
           f"= {bytes_per:.0f} B per transition (log {parts['log_used'] / n:.0f} B, tables {parts['tables'] / n:.0f} B, "
-          f"model cache {parts['model_cache'] / n:.0f} B, dicts ~{parts['dicts'] / n:.0f} B)", file=sys.stderr)  # fmt: skip
+          f"model cache {parts['model_cache'] / n:.0f} B)", file=sys.stderr)  # fmt: skip
     log = pred.experience()
     i = len(log["s"]) // 2
     s1, a1, s21 = (
@@ -78,6 +80,9 @@ def main() -> None:
         log["s2"][i : i + 1].astype(np.int64),
     )
     unseen = (np.array([5]), np.array([3]), np.array([6]))
+    seen_t = Transition(int(s1[0]), int(a1[0]), int(s21[0]), float(log["r"][i]), bool(log["term"][i]))
+    score_us = per_call_us(lambda: pred.score(seen_t))
+    score_unseen_us = per_call_us(lambda: pred.score(Transition(5, 3, 6, 0.0, False)))
     prob_us = per_call_us(lambda: pred.prob(s1, a1, s21))
     prob_unseen_us = per_call_us(lambda: pred.prob(*unseen))
     visits_us = per_call_us(lambda: pred.visits(s1, a1))
@@ -87,6 +92,8 @@ def main() -> None:
         "transitions": n,
         "rows": m.n_rows,
         "edges": int(len(m.prob)),
+        "score_us": round(score_us, 2),
+        "score_unseen_us": round(score_unseen_us, 2),
         "prob_size1_us": round(prob_us, 2),
         "prob_size1_unseen_us": round(prob_unseen_us, 2),
         "visits_size1_us": round(visits_us, 2),

@@ -31,10 +31,6 @@ FORMAT_NAME = "modlearn-predictor_counts"
 #: the container; it rebuilt the reward moments from the float32 log, in int32 keys).
 FORMAT_VERSION = 2
 
-# Batches up to this size take the dict path in prob()/visits() (no numpy machinery per call).
-_SMALL_BATCH = 16
-
-
 class _Log:
     """Growable column arrays of raw transitions, compact dtypes."""
 
@@ -71,25 +67,42 @@ class _Log:
         return sum(arr.nbytes for arr in self.cols.values())
 
 
-def _merge_counts(keys, counts, sums, new_keys, new_counts, new_sums):
-    """Add (new_keys, new_counts, new_sums) -- unique, sorted -- into the sorted tables."""
-    pos = np.searchsorted(keys, new_keys)
-    found = np.zeros(len(new_keys), bool)
-    inside = pos < len(keys)
-    found[inside] = keys[pos[inside]] == new_keys[inside]
-    counts = counts.copy()
-    counts[pos[found]] += new_counts[found]
-    if sums is not None:
-        sums = sums.copy()
-        sums[pos[found]] += new_sums[found]
+def _find(table_keys: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positions of ``keys`` in the sorted ``table_keys`` and whether each is there (a missing
+    key's position is where it would be inserted)."""
+    pos = np.searchsorted(table_keys, keys)
+    found = np.zeros(len(keys), bool)
+    inside = pos < len(table_keys)
+    found[inside] = table_keys[pos[inside]] == keys[inside]
+    return pos, found
+
+
+def _index(table_keys: np.ndarray, key: int) -> int:
+    """The position of ``key`` in the sorted ``table_keys``, -1 if it is not there."""
+    i = int(table_keys.searchsorted(key))
+    return i if i < len(table_keys) and table_keys.item(i) == key else -1
+
+
+def _merge(keys: np.ndarray, columns: list[np.ndarray], new_keys: np.ndarray, new_columns: list[np.ndarray | None]):
+    """Add ``new_columns`` (rows of ``new_keys``: unique, sorted; ``None``: nothing to add) into
+    the sorted table ``keys`` and its ``columns``: a key already there adds to its row, a new one
+    inserts a row (0 in a ``None`` column). Returns (keys, columns, the positions of ``new_keys`` in them, whether a
+    key was new); the arrays passed are not modified."""
+    pos, found = _find(keys, new_keys)
     fresh = ~found
-    if fresh.any():
+    new_rows = bool(fresh.any())
+    if new_rows:
         at = pos[fresh]
         keys = np.insert(keys, at, new_keys[fresh])
-        counts = np.insert(counts, at, new_counts[fresh])
-        if sums is not None:
-            sums = np.insert(sums, at, new_sums[fresh])
-    return keys, counts, sums, bool(fresh.any())
+        columns = [np.insert(col, at, 0 if new is None else new[fresh])
+                   for col, new in zip(columns, new_columns, strict=True)]  # fmt: skip
+        pos = np.searchsorted(keys, new_keys)
+    else:
+        columns = [col.copy() for col in columns]
+    for col, new in zip(columns, new_columns, strict=True):
+        if new is not None:
+            col[pos[found]] += new[found]
+    return keys, columns, pos, new_rows
 
 
 class CountsPredictor(Predictor):
@@ -144,17 +157,21 @@ class CountsPredictor(Predictor):
             self._floor = cfg.floor
             self._mix = 1.0 - cfg.floor * S
         self._log = _Log(S, self.n_actions)
-        # sorted tables: pairs keyed s*A+a, edges keyed ((s*A+a)*S+s')*2+terminal
+        # The tables, sorted by key. Pairs keyed s*A+a: n(s,a) and the outcomes (s', terminal)
+        # seen exactly once there (Good-Turing's n1).
         self._rkey = np.zeros(0, np.int64)
         self._rn = np.zeros(0, np.int64)
+        self._rsingle = np.zeros(0, np.int64)
+        # Edges keyed ((s*A+a)*S+s')*2+terminal: n(s,a,s',terminal); the sum of rewards as each
+        # batch added it (eq. 2's, for planning); the sum of rewards and of their squares added one
+        # transition at a time in arrival order (the reward moments of transition_prob). The two
+        # sums are equal up to the order of float additions within a batch; each keeps its own
+        # order so that results stay what they were.
         self._ekey = np.zeros(0, np.int64)
         self._ecount = np.zeros(0, np.int64)
         self._ersum = np.zeros(0, np.float64)
-        # fast path for size-1 batches: pair key -> n(s,a); edge key -> n(s,a,s',terminal)
-        self._n_pair: dict[int, int] = {}
-        self._n_edge: dict[int, int] = {}  # edge key -> n(s,a,s',terminal)
-        self._reward_moments: dict[int, tuple[float, float]] = {}  # edge key -> (sum r, sum r^2)
-        self._n_single: dict[int, int] = {}  # pair key -> outcomes (s', terminal) seen exactly once there
+        self._rsum = np.zeros(0, np.float64)
+        self._rsum2 = np.zeros(0, np.float64)
         self._model: PlanningModel | None = None
         self._structure: tuple | None = None  # cached (row_state, row_action, indptr, next_state, terminal, deg)
 
@@ -168,12 +185,6 @@ class CountsPredictor(Predictor):
         self._log.append(s=s, a=a, s2=s2, r=r, term=t)
         self._add_to_tables(s, a, s2, r, t)
 
-    def _add_reward_moments(self, ekey: np.ndarray, r: np.ndarray) -> None:
-        mom = self._reward_moments
-        for e, rv in zip(ekey.tolist(), np.asarray(r, dtype=float).tolist(), strict=True):
-            s1, s2 = mom.get(e, (0.0, 0.0))
-            mom[e] = (s1 + rv, s2 + rv * rv)
-
     def _add_to_tables(self, s, a, s2, r, t) -> None:
         S, A = self.n_states, self.n_actions
         pair = s * A + a
@@ -181,24 +192,20 @@ class CountsPredictor(Predictor):
         uk, inv = np.unique(ekey, return_inverse=True)
         ucount = np.bincount(inv, minlength=len(uk)).astype(np.int64)
         usum = np.bincount(inv, weights=r, minlength=len(uk))
-        self._ekey, self._ecount, self._ersum, new_edges = _merge_counts(
-            self._ekey, self._ecount, self._ersum, uk, ucount, usum
+        self._ekey, (self._ecount, self._ersum, self._rsum, self._rsum2), at, new_edges = _merge(
+            self._ekey, [self._ecount, self._ersum, self._rsum, self._rsum2], uk, [ucount, usum, None, None]
         )
+        np.add.at(self._rsum, at[inv], r)  # ufunc.at adds one transition at a time, in arrival order
+        np.add.at(self._rsum2, at[inv], r * r)
         upair, pcount = np.unique(pair, return_counts=True)
-        self._rkey, self._rn, _, new_rows = _merge_counts(
-            self._rkey, self._rn, None, upair, pcount.astype(np.int64), None
+        self._rkey, (self._rn, self._rsingle), _, new_rows = _merge(
+            self._rkey, [self._rn, self._rsingle], upair, [pcount.astype(np.int64), None]
         )
-        # dicts for the size-1 fast path (one entry per seen pair and per seen edge)
-        n_pair = self._n_pair
-        for k, c in zip(upair.tolist(), pcount.tolist(), strict=True):
-            n_pair[k] = n_pair.get(k, 0) + c
-        self._add_reward_moments(ekey, r)
-        n_edge, single, S2 = self._n_edge, self._n_single, 2 * self.n_states
-        for e, c in zip(uk.tolist(), ucount.tolist(), strict=True):
-            old = n_edge.get(e, 0)
-            n_edge[e] = old + c
-            if old == 1 or old + c == 1:  # outcomes (s', terminal) seen exactly once, per pair (Good-Turing)
-                single[e // S2] = single.get(e // S2, 0) + (old + c == 1) - (old == 1)
+        # outcomes (s', terminal) seen exactly once, per pair (Good-Turing): in or out of the count
+        new = self._ecount[at]
+        change = (new == 1).astype(np.int64) - (new - ucount == 1)
+        moved = change != 0
+        np.add.at(self._rsingle, np.searchsorted(self._rkey, uk[moved] // (2 * S)), change[moved])
         self._model = None
         if new_edges or new_rows:
             self._structure = None
@@ -219,119 +226,89 @@ class CountsPredictor(Predictor):
     # --- the gate's view ------------------------------------------------------------------------
 
     def prob(self, state, action, next_state) -> np.ndarray:
-        if len(state) <= _SMALL_BATCH:
-            return self._prob_small(
-                np.asarray(state).tolist(), np.asarray(action).tolist(), np.asarray(next_state).tolist()
-            )
-        return self._prob_batch(
-            np.asarray(state, np.int64), np.asarray(action, np.int64), np.asarray(next_state, np.int64)
-        )
+        pair = np.asarray(state, np.int64) * self.n_actions + np.asarray(action, np.int64)
+        i, seen = _find(self._rkey, pair)
+        base = (pair * self.n_states + np.asarray(next_state, np.int64)) * 2  # the successor, both terminal bits
+        c = self._count(base) + self._count(base + 1)
+        out = np.full(len(pair), self._p_unseen)
+        out[seen] = self._smooth(c[seen].astype(np.float64), self._rn[i[seen]].astype(np.float64))
+        return out
 
     def _smooth(self, c, n):
-        """Eq. 1 with the prior: counts c of s' out of n visits of (s, a), n > 0."""
+        """Eq. 1 with the prior: counts c of s' out of n visits of (s, a), n > 0 (scalars or arrays)."""
         if self.config.prior == "dirichlet":
             return (c + self._alpha) / (n + self._mass)
         return self._mix * (c / n) + self._floor
 
-    def _prob_small(self, s, a, s2) -> np.ndarray:
-        A, S = self.n_actions, self.n_states
-        n_pair, n_edge = self._n_pair, self._n_edge
-        out = np.empty(len(s))
-        for i, (si, ai, s2i) in enumerate(zip(s, a, s2, strict=True)):
-            k = si * A + ai
-            n = n_pair.get(k, 0)
-            if n == 0:
-                out[i] = self._p_unseen
-            else:
-                e = (k * S + s2i) * 2  # the successor over both terminal bits
-                out[i] = self._smooth(n_edge.get(e, 0) + n_edge.get(e + 1, 0), n)
+    def _count(self, ekey: np.ndarray) -> np.ndarray:
+        """n(s, a, s', terminal) of each edge key (0 for an edge never seen)."""
+        j, found = _find(self._ekey, ekey)
+        out = np.zeros(len(ekey), np.int64)
+        out[found] = self._ecount[j[found]]
         return out
 
-    def _lookup(self, keys: np.ndarray, table_keys: np.ndarray, table_vals: np.ndarray) -> np.ndarray:
-        if len(table_keys) == 0:
-            return np.zeros(len(keys), table_vals.dtype)
-        pos = np.minimum(np.searchsorted(table_keys, keys), len(table_keys) - 1)
-        return np.where(table_keys[pos] == keys, table_vals[pos], 0)
-
-    def _prob_batch(self, s, a, s2) -> np.ndarray:
-        pair = s * self.n_actions + a
-        n = self._lookup(pair, self._rkey, self._rn)
-        base = (pair * self.n_states + s2) * 2
-        c = self._lookup(base, self._ekey, self._ecount) + self._lookup(base + 1, self._ekey, self._ecount)
-        seen = n > 0
-        out = np.full(len(s), self._p_unseen)
-        out[seen] = self._smooth(c[seen].astype(np.float64), n[seen].astype(np.float64))
-        return out
+    def _usual(self, r: float, ne: int, j: int) -> float:
+        """How usual reward ``r`` is on edge ``j``, seen ``ne`` > 0 times (see transition_prob)."""
+        mean = self._rsum.item(j) / ne
+        sd = math.sqrt(max(0.0, self._rsum2.item(j) / ne - mean * mean) + self.config.reward_scale**2)
+        return max(math.erfc(abs(r - mean) / (sd * math.sqrt(2.0))), 0.5 / (ne + 1.0))
 
     def visits(self, state, action) -> np.ndarray:
-        if len(state) <= _SMALL_BATCH:
-            A, n_pair = self.n_actions, self._n_pair
-            return np.array(
-                [
-                    n_pair.get(si * A + ai, 0)
-                    for si, ai in zip(np.asarray(state).tolist(), np.asarray(action).tolist(), strict=True)
-                ],
-                dtype=np.int64,
-            )
         pair = np.asarray(state, np.int64) * self.n_actions + np.asarray(action, np.int64)
-        return self._lookup(pair, self._rkey, self._rn)
+        i, seen = _find(self._rkey, pair)
+        out = np.zeros(len(pair), np.int64)
+        out[seen] = self._rn[i[seen]]
+        return out
 
     def transition_prob(self, state, action, next_state, terminal, reward=None) -> np.ndarray:
         """Eq. 1 for the outcome (s', terminal), with the prior of :meth:`prob`; with ``reward``,
         times how usual the reward is on that edge: the two-sided tail probability of a normal law
         with the edge's mean and variance of rewards (plus ``reward_scale``^2), at least
         1 / (2 (n + 1)) for an edge seen n times (1 on an edge never seen)."""
-        A, S, n_pair, n_edge, rmom = self.n_actions, self.n_states, self._n_pair, self._n_edge, self._reward_moments
-        scale2 = self.config.reward_scale**2
-        cols = [np.asarray(x).tolist() for x in (state, action, next_state, terminal)]
-        rewards = np.asarray(reward, dtype=float).tolist() if reward is not None else [None] * len(cols[0])
-        out = []
-        for si, ai, s2i, ti, ri in zip(*cols, rewards, strict=True):
-            k = si * A + ai
-            n = n_pair.get(k, 0)
-            if n == 0:
-                out.append(self._p_unseen)
-                continue
-            e = (k * S + s2i) * 2 + int(ti)
-            ne = n_edge.get(e, 0)
-            p = self._smooth(ne, n)
-            if ri is not None and ne > 0:
-                s1, s2 = rmom.get(e, (0.0, 0.0))
-                mean = s1 / ne
-                sd = math.sqrt(max(0.0, s2 / ne - mean * mean) + scale2)
-                p *= max(math.erfc(abs(ri - mean) / (sd * math.sqrt(2.0))), 0.5 / (ne + 1.0))
-            out.append(p)
-        return np.array(out, dtype=float)
+        pair = np.asarray(state, np.int64) * self.n_actions + np.asarray(action, np.int64)
+        i, seen = _find(self._rkey, pair)
+        ekey = (pair * self.n_states + np.asarray(next_state, np.int64)) * 2 + np.asarray(terminal, np.int64)
+        j, edge = _find(self._ekey, ekey)
+        ne = np.zeros(len(pair), np.int64)
+        ne[edge] = self._ecount[j[edge]]
+        out = np.full(len(pair), self._p_unseen)
+        out[seen] = self._smooth(ne[seen].astype(np.float64), self._rn[i[seen]].astype(np.float64))
+        if reward is not None:
+            r = np.asarray(reward, np.float64)
+            for k in np.flatnonzero(edge).tolist():  # an edge seen is a pair seen
+                out[k] *= self._usual(r.item(k), ne.item(k), j.item(k))
+        return out
 
     def novelty(self, state, action) -> np.ndarray:
         """Good-Turing's unseen mass with one added observation: (n1 + 1) / (n + 1), n1 the
         outcomes (s', terminal) seen exactly once at (s, a) out of n visits; 1 for a never-seen pair."""
-        A, n_pair, single = self.n_actions, self._n_pair, self._n_single
-        out = []
-        for si, ai in zip(np.asarray(state).tolist(), np.asarray(action).tolist(), strict=True):
-            k = si * A + ai
-            out.append((single.get(k, 0) + 1.0) / (n_pair.get(k, 0) + 1.0))
-        return np.array(out, dtype=float)
+        pair = np.asarray(state, np.int64) * self.n_actions + np.asarray(action, np.int64)
+        i, seen = _find(self._rkey, pair)
+        n1, n = np.zeros(len(pair)), np.zeros(len(pair))
+        n1[seen], n[seen] = self._rsingle[i[seen]], self._rn[i[seen]]
+        return (n1 + 1.0) / (n + 1.0)
 
     def score(self, t: Transition) -> Score:
-        """The gate's view of one transition in one pass over the tables: :meth:`transition_prob`
-        with its reward, :meth:`visits`, :meth:`novelty` and the probability of no change
-        P(s, not terminal | s, a), computed exactly as those methods do."""
+        """The gate's view of one transition: :meth:`transition_prob` with its reward,
+        :meth:`visits`, :meth:`novelty` and the probability of no change P(s, not terminal | s, a),
+        computed as those methods do, with scalar look-ups in the same tables (the learner calls it
+        once per module per step)."""
         k = int(t.state) * self.n_actions + int(t.action)
-        n = self._n_pair.get(k, 0)
-        novelty = (self._n_single.get(k, 0) + 1.0) / (n + 1.0)
-        if n == 0:
-            return Score(self._p_unseen, 0.0, novelty, self._p_unseen)
-        base = k * self.n_states
-        e = (base + int(t.next_state)) * 2 + int(bool(t.terminal))
-        ne = self._n_edge.get(e, 0)
+        i = _index(self._rkey, k)
+        if i < 0:
+            return Score(self._p_unseen, 0.0, 1.0, self._p_unseen)
+        n = self._rn.item(i)
+        novelty = (self._rsingle.item(i) + 1.0) / (n + 1.0)
+        base, s, s2, terminal = k * self.n_states, int(t.state), int(t.next_state), bool(t.terminal)
+        j = _index(self._ekey, (base + s2) * 2 + terminal)
+        ne = self._ecount.item(j) if j >= 0 else 0
         p = self._smooth(ne, n)
-        if ne > 0:  # times how usual the reward is on that edge (see transition_prob)
-            s1, s2 = self._reward_moments.get(e, (0.0, 0.0))
-            mean = s1 / ne
-            sd = math.sqrt(max(0.0, s2 / ne - mean * mean) + self.config.reward_scale**2)
-            p *= max(math.erfc(abs(float(t.reward) - mean) / (sd * math.sqrt(2.0))), 0.5 / (ne + 1.0))
-        stay = self._smooth(self._n_edge.get((base + int(t.state)) * 2, 0), n)
+        if ne:
+            p *= self._usual(float(t.reward), ne, j)
+        if s2 != s or terminal:  # else the no-change edge is this one
+            js = _index(self._ekey, (base + s) * 2)
+            ne = self._ecount.item(js) if js >= 0 else 0
+        stay = self._smooth(ne, n)
         return Score(float(p), float(n), float(novelty), float(stay))
 
     # --- the planner's view ---------------------------------------------------------------------
@@ -374,14 +351,10 @@ class CountsPredictor(Predictor):
     # --- memory ---------------------------------------------------------------------------------
 
     def nbytes(self) -> dict[str, int]:
-        """Bytes held, by part (numpy arrays exactly; the fast-path dicts approximately: the dict
-        itself plus 64 bytes per int entry, 150 per reward-moment entry)."""
-        import sys
-
-        tables = sum(x.nbytes for x in (self._rkey, self._rn, self._ekey, self._ecount, self._ersum))
-        int_dicts = (self._n_pair, self._n_edge, self._n_single)
-        dicts = sum(sys.getsizeof(d) + 64 * len(d) for d in int_dicts)
-        dicts += sys.getsizeof(self._reward_moments) + 150 * len(self._reward_moments)
+        """Bytes held, by part: the log's arrays (``log``; ``log_used`` of them hold transitions),
+        the count tables, the cached planning model's arrays (all numpy arrays, exactly)."""
+        tables = sum(x.nbytes for x in (self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum,
+                                        self._rsum, self._rsum2))  # fmt: skip
         model = 0
         if self._model is not None:
             m = self._model
@@ -392,7 +365,6 @@ class CountsPredictor(Predictor):
             "log": self._log.nbytes,
             "log_used": self._log.n * 14,
             "tables": tables,
-            "dicts": dicts,
             "model_cache": model,
         }
 
@@ -400,11 +372,8 @@ class CountsPredictor(Predictor):
 
     def _arrays(self) -> dict[str, np.ndarray]:
         out = {f"log_{k}": self._log.view(k) for k in ("s", "a", "s2", "r", "term")}
-        out.update(rkey=self._rkey, rn=self._rn, ekey=self._ekey, ecount=self._ecount, ersum=self._ersum)
-        # the reward moments of each edge (aligned with ekey), as accumulated: float64, bit-exact
-        mom = self._reward_moments
-        out["rsum"] = np.array([mom[e][0] for e in self._ekey.tolist()], np.float64)
-        out["rsum2"] = np.array([mom[e][1] for e in self._ekey.tolist()], np.float64)
+        out.update(rkey=self._rkey, rn=self._rn, ekey=self._ekey, ecount=self._ecount, ersum=self._ersum,
+                   rsum=self._rsum, rsum2=self._rsum2)  # fmt: skip
         return out
 
     def save(self, path: Path) -> None:
@@ -475,12 +444,6 @@ class CountsPredictor(Predictor):
             s=arrays["log_s"], a=arrays["log_a"], s2=arrays["log_s2"], r=arrays["log_r"], term=arrays["log_term"]
         )
         self._rkey, self._rn, self._ekey, self._ecount, self._ersum = rkey, rn, ekey, ecount, ersum
-        keys = ekey.tolist()
-        self._n_pair = dict(zip(rkey.tolist(), rn.tolist(), strict=True))
-        self._n_edge = dict(zip(keys, ecount.tolist(), strict=True))
-        self._reward_moments = dict(zip(keys, zip(arrays["rsum"].tolist(), arrays["rsum2"].tolist(), strict=True),
-                                        strict=True))  # fmt: skip
-        single: dict[int, int] = {}
-        for e in ekey[ecount == 1].tolist():
-            single[e // (2 * S)] = single.get(e // (2 * S), 0) + 1
-        self._n_single = single
+        self._rsum, self._rsum2 = arrays["rsum"], arrays["rsum2"]
+        once = np.searchsorted(rkey, erow[ecount == 1])  # outcomes seen exactly once, per pair
+        self._rsingle = np.bincount(once, minlength=len(rkey)).astype(np.int64)
