@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 import yaml
 from modlearn.config import validate_config
-from modlearn.io import file_sha256
+from modlearn.io import file_sha256, read_arrays, write_arrays
+from modlearn.learner import PLANNER_FILE_FORMAT, PLANNER_FILE_VERSION
 from modlearn.plugins import get_plugins
 from modlearn.training import read_metrics, train
 from test_resume import short_config, strip
@@ -137,6 +138,16 @@ def flip_success(lines: list[str]) -> list[str]:
     return lines[:10] + [json.dumps(rec) + "\n"] + lines[11:]
 
 
+def rehash(ck: Path, name: str) -> None:
+    """Make agent.json's digest of module file ``name`` and progress.json's of agent.json match."""
+    agent = json.loads((ck / "agent.json").read_text())
+    agent["files"][name] = file_sha256(ck / name)
+    (ck / "agent.json").write_text(json.dumps(agent, indent=1))
+    progress = json.loads((ck / "progress.json").read_text())
+    progress["agent_sha256"] = file_sha256(ck / "agent.json")
+    (ck / "progress.json").write_text(json.dumps(progress))
+
+
 def other_runs_predictor(root: Path) -> Callable[[Path], None]:
     """module0.predictor of a run of another seed, with every digest made to match it: only the
     file's own contents can tell."""
@@ -144,14 +155,30 @@ def other_runs_predictor(root: Path) -> Callable[[Path], None]:
     def apply(run: Path) -> None:
         ck = run / "checkpoint"
         shutil.copy(root / "other" / "checkpoint" / "module0.predictor", ck / "module0.predictor")
-        agent = json.loads((ck / "agent.json").read_text())
-        agent["files"]["module0.predictor"] = file_sha256(ck / "module0.predictor")
-        (ck / "agent.json").write_text(json.dumps(agent, indent=1))
-        progress = json.loads((ck / "progress.json").read_text())
-        progress["agent_sha256"] = file_sha256(ck / "agent.json")
-        (ck / "progress.json").write_text(json.dumps(progress))
+        rehash(ck, "module0.predictor")
 
     return apply
+
+
+def planner_file(write: Callable[[Path, dict, dict], None]) -> Callable[[Path], None]:
+    """module1.planner rewritten by ``write(path, meta, state)`` from what it holds, with every
+    digest made to match: only the file's own contents can tell."""
+
+    def apply(run: Path) -> None:
+        ck = run / "checkpoint"
+        meta, state = read_arrays(ck / "module1.planner", PLANNER_FILE_FORMAT, PLANNER_FILE_VERSION)
+        write(ck / "module1.planner", meta, state)
+        rehash(ck, "module1.planner")
+
+    return apply
+
+
+def planner_container(meta_change: dict, drop: str = "") -> Callable[[Path, dict, dict], None]:
+    def write(path: Path, meta: dict, state: dict) -> None:
+        state = {k: v for k, v in state.items() if k != drop}
+        write_arrays(path, PLANNER_FILE_FORMAT, PLANNER_FILE_VERSION, {**meta, **meta_change}, state)
+
+    return write
 
 
 REFUSED = {
@@ -209,6 +236,16 @@ REFUSED = {
                          ["progress.json", "version 1", "older modlearn"]),  # fmt: skip
     "older_predictor": (lambda run: (run / "checkpoint" / "module0.predictor").write_bytes(b"MLCOUNTS" + bytes(40)),
                         ["module0.predictor", "SHA-256"]),  # fmt: skip
+    # version 2 (each planner wrote its own file) is refused before any file is read
+    "progress_version_2": (edit_json("progress.json", setter("version", 2)), ["progress.json", "version 2"]),
+    "agent_version_2": (edit_json("agent.json", setter("version", 2)), ["agent.json", "version 2", "older modlearn"]),
+    "planner_of_version_2": (planner_file(lambda path, meta, state: write_arrays(path, "modlearn-planner_dp", 2, meta,
+                                                                                 state)),
+                             ["module1.planner", "it holds 'modlearn-planner_dp'"]),  # fmt: skip
+    "planner_file_kind": (planner_file(planner_container({"kind": "dp_robust"})),
+                          ["module1.planner", "kind: 'dp_robust'", "'dp'"]),  # fmt: skip
+    "planner_file_size": (planner_file(planner_container({"n_states": 5})), ["module1.planner", "n_states: 5"]),
+    "planner_state_missing": (planner_file(planner_container({}, drop="qrow")), ["module1.planner", "qrow"]),
 }
 
 
@@ -330,12 +367,12 @@ def test_a_full_disk_while_checkpointing_keeps_the_previous_checkpoint(runs, tmp
     root, reference = runs
     run = tmp_path / "run"
     shutil.copytree(root / "base", run)
-    from modlearn_planner_dp import planner as dp
+    from modlearn import learner
 
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(dp, "write_arrays", full)  # the first checkpoint write after 2 trials fails
+    monkeypatch.setattr(learner, "write_arrays", full)  # the first planner file of the next checkpoint fails
     checkpoint = tree_digest(run / "checkpoint")
     res = cli("train", "--resume", str(run), "--quiet", "--max-trials", str(MORE))
     assert res.exit_code == 1, res.output

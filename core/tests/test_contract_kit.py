@@ -35,6 +35,62 @@ def test_kit_catches_a_planner_whose_reseed_does_not_restart_its_generator():
         check_planner(lambda: Unseeded(ToyPlanner.Config(epsilon=0.5), n_states=6, n_actions=2, seed=0))
 
 
+class KeepsQ(ToyPlanner):
+    def state_dict(self):
+        return {"q": self.q.copy()}
+
+    def load_state_dict(self, state):
+        if set(state) != {"q"}:
+            raise ValueError(f"arrays {sorted(state)} are not ['q']")
+        self.q = state["q"].copy()
+
+
+def test_kit_passes_a_planner_that_keeps_its_q():
+    check_planner(lambda: KeepsQ(n_states=6, n_actions=2, seed=0))
+
+
+def restores_nothing(self, state):
+    pass
+
+
+def checks_nothing(self, state):
+    self.q = state.get("q", self.q)
+
+
+def refuses_everything(self, state):
+    raise ValueError("bad state")
+
+
+def names_nothing(self, state):
+    if "q" not in state:
+        raise ValueError("bad state")
+    self.q = state["q"].copy()
+
+
+@pytest.mark.parametrize(
+    ("load_state_dict", "words"),
+    [
+        (restores_nothing, "same Q values"),
+        (checks_nothing, "without 'q' must raise"),
+        (refuses_everything, "refused what state_dict"),
+        (names_nothing, "does not name 'q'"),
+    ],
+)
+def test_kit_catches_a_planner_state_that_does_not_round_trip(load_state_dict, words):
+    broken = type("Broken", (KeepsQ,), {"load_state_dict": load_state_dict})
+    with pytest.raises(AssertionError, match=words):
+        check_planner(lambda: broken(n_states=6, n_actions=2, seed=0))
+
+
+def test_kit_catches_a_planner_state_that_is_not_arrays():
+    class Listy(KeepsQ):
+        def state_dict(self):
+            return {"q": self.q.tolist()}
+
+    with pytest.raises(AssertionError, match="numpy arrays"):
+        check_planner(lambda: Listy(n_states=6, n_actions=2, seed=0))
+
+
 def test_kit_catches_a_broken_predictor():
     class Overconfident(ToyPredictor):
         def prob(self, state, action, next_state):

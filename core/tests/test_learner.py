@@ -1,6 +1,6 @@
 """The learner's own behaviour (modlearn.learner.ModularAgent): what it gives the gate per step,
 the opening, trial-level assignment, doubtful trials held back, the hand-over to a new module,
-freeze(), and the rollout shared by training and evaluation."""
+freeze(), the rollout shared by training and evaluation, and the planner's state in checkpoints."""
 
 import numpy as np
 import pytest
@@ -177,3 +177,56 @@ def test_run_trial_is_the_rollout_plus_the_trial_s_end(toy_registry):
     assert (rec["steps"], rec["selected"], rec["outcome"], rec["reward"]) == (
         ep.steps, run_length(ep.selected), ep.outcome.name.lower(), round(ep.reward, 6))
     assert agents[1].end_trial() == rec["updated_modules"]
+
+
+def _trained_toy_agent(registry):
+    cfg = _toy_cfg(registry)
+    agent = ModularAgent(cfg.agent, registry, n_states=6, n_actions=2, seed=0)
+    agent.begin_trial(0)
+    for s in range(5):
+        agent.observe(s, 1, s + 1, 1.0 if s == 4 else 0.0, s == 4)
+    agent.end_trial()
+    return cfg, agent
+
+
+def test_a_planner_without_state_has_no_file_and_is_re_planned_on_load(toy_registry, tmp_path):
+    cfg, agent = _trained_toy_agent(toy_registry)  # toy_vi keeps no state: state_dict() is None
+    agent.save(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["agent.json", "module0.predictor"]
+    again = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    again.load(tmp_path)
+    for s in range(6):
+        assert again.modules[0].planner.q_values(s) == pytest.approx(agent.modules[0].planner.q_values(s), abs=1e-8)
+    assert again.modules[0].planner.q_values(3)[1] > 0  # re-planned from the loaded predictor
+    again.modules[0].planner.load_state_dict({})  # the default accepts the empty state only
+    with pytest.raises(ValueError, match=r"arrays \['q'\]: this planner keeps no state"):
+        again.modules[0].planner.load_state_dict({"q": np.zeros(2)})
+
+
+def test_the_learner_keeps_a_planner_state_in_one_file_and_restores_it(toy_registry, tmp_path, monkeypatch):
+    from modlearn.io import read_arrays
+    from modlearn.learner import PLANNER_FILE_FORMAT, PLANNER_FILE_VERSION
+    from toys import ToyPlanner
+
+    def load_state_dict(self, state):
+        self.q = state["q"].copy()  # a plugin planner that does not check: a KeyError on a bad state
+
+    monkeypatch.setattr(ToyPlanner, "state_dict", lambda self: {"q": self.q.copy()})
+    monkeypatch.setattr(ToyPlanner, "load_state_dict", load_state_dict)
+    cfg, agent = _trained_toy_agent(toy_registry)
+    agent.modules[0].planner.q[5] = [7.0, 8.0]  # not what a re-plan would give
+    agent.save(tmp_path)
+    meta, state = read_arrays(tmp_path / "module0.planner", PLANNER_FILE_FORMAT, PLANNER_FILE_VERSION)
+    assert meta == {"kind": "toy_vi", "n_states": 6, "n_actions": 2}
+    assert state["q"].tolist() == agent.modules[0].planner.q.tolist()
+    monkeypatch.setattr(ToyPlanner, "plan", lambda self, model: pytest.fail("a kept state is not re-planned"))
+    again = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    again.load(tmp_path)
+    assert again.modules[0].planner.q.tolist() == agent.modules[0].planner.q.tolist()
+    monkeypatch.setattr(ToyPlanner, "state_dict", lambda self: {"values": self.q.copy()})  # what load cannot read
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    agent.save(bad)
+    fresh = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    with pytest.raises(ValueError, match=r"module0.planner: the planner cannot restore this state \(KeyError: 'q'\)"):
+        fresh.load(bad)

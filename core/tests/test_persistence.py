@@ -54,7 +54,8 @@ def assert_same_predictor(p, q, pool, acts, rng) -> None:
     """Every method the learner (and its planner) calls on a predictor, compared exactly."""
     s, a, s2, t, r = queries(pool, acts, rng)
     assert p.n_transitions == q.n_transitions
-    for i in range(len(s)):  # the learner asks one transition at a time (the size-1 fast paths) ...
+    for i in range(len(s)):  # the learner scores one transition at a time; batches of one ...
+        assert p.score(Transition(s[i], a[i], s2[i], r[i], t[i])) == q.score(Transition(s[i], a[i], s2[i], r[i], t[i]))
         one = (s[i : i + 1], a[i : i + 1], s2[i : i + 1])
         assert p.prob(*one).tolist() == q.prob(*one).tolist()
         scored = (*one, t[i : i + 1], r[i : i + 1])  # with the reward, as the gate sees it
@@ -63,7 +64,7 @@ def assert_same_predictor(p, q, pool, acts, rng) -> None:
         assert p.transition_prob(*stay).tolist() == q.transition_prob(*stay).tolist()
         assert p.visits(*one[:2]).tolist() == q.visits(*one[:2]).tolist()
         assert p.novelty(*one[:2]).tolist() == q.novelty(*one[:2]).tolist()
-    # ... and batches take the vector paths
+    # ... and batches of many
     assert p.prob(s, a, s2).tolist() == q.prob(s, a, s2).tolist()
     assert p.transition_prob(s, a, s2, t).tolist() == q.transition_prob(s, a, s2, t).tolist()
     assert p.visits(s, a).tolist() == q.visits(s, a).tolist()
@@ -138,9 +139,9 @@ def test_dp_planner_round_trips_exactly_at_full_size(tmp_path, data, seed, epsil
     p = DPPlanner(cfg, n_states=S, n_actions=A, seed=seed)
     p.plan(model.planning_model())
     p.act(pool[0])  # the generator has moved
-    p.save(tmp_path / "dp")
+    write_arrays(tmp_path / "dp", "test", 1, {}, p.state_dict())  # as the learner keeps it
     q = DPPlanner(cfg, n_states=S, n_actions=A, seed=seed + 1)
-    q.load(tmp_path / "dp")
+    q.load_state_dict(read_arrays(tmp_path / "dp", "test", 1).arrays)
     states = sorted(set(pool) | {0, S - 1})
 
     def same() -> None:

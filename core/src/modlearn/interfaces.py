@@ -335,15 +335,20 @@ class Planner(Component, ABC):
         """A transition of the current trial that the module was selected for, while learning
         (optional, default: nothing; for planners that use a trial's own evidence)."""
 
-    def save(self, path: Path) -> bool:
-        """Write what :meth:`plan` computed (values, the generator's state) to ``path`` (one file,
-        written atomically) and return True, so that a loaded agent acts exactly as it did.
-        Default: nothing is written and False returned; the learner then re-plans on load."""
-        return False
+    def state_dict(self) -> dict[str, np.ndarray] | None:
+        """What the planner keeps between trials (what :meth:`plan` computed, what :meth:`observe`
+        gathered) as named bool, integer or float arrays, copies, so that a loaded agent acts
+        exactly as it did: the learner writes them into the module's planner file in checkpoints.
+        Default ``None``: nothing to keep; the learner re-plans on load."""
+        return None
 
-    def load(self, path: Path) -> None:
-        """Read what :meth:`save` wrote; raise ``ValueError`` naming the file and the problem.
-        Called only for a file :meth:`save` wrote (default: nothing to read)."""
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        """Restore what :meth:`state_dict` gave (the learner calls it on a freshly built planner,
+        only with a state read back from a planner file); raise ``ValueError`` naming the problem
+        (an array missing, or of the wrong shape, dtype or range). Default: a planner that keeps
+        nothing accepts only an empty state."""
+        if state:
+            raise ValueError(f"arrays {sorted(state)}: this planner keeps no state (its state_dict() is None)")
 
 
 @dataclass(frozen=True)

@@ -25,16 +25,21 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from modlearn.interfaces import Gate, GateInput, Planner, Predictor, Transition
-from modlearn.io import atomic_write, file_sha256
+from modlearn.io import atomic_write, file_sha256, read_arrays, write_arrays
 from modlearn.registry import Registry
 
 if TYPE_CHECKING:
     from modlearn.config import AgentConfig
 
-#: agent.json's format name and version (1: before the per-file digests and the array container).
+#: agent.json's format name and version (1: before the per-file digests and the array container;
+#: 2: each planner wrote its own file, before :meth:`Planner.state_dict`).
 CHECKPOINT_FORMAT = "modlearn-agent"
-CHECKPOINT_VERSION = 2
+CHECKPOINT_VERSION = 3
 AGENT_FILE = "agent.json"
+#: A module's planner file: a :func:`modlearn.io.write_arrays` container of the planner's
+#: :meth:`~modlearn.interfaces.Planner.state_dict`, its kind and size in the metadata.
+PLANNER_FILE_FORMAT = "modlearn-planner-state"
+PLANNER_FILE_VERSION = 1
 
 
 @dataclass
@@ -249,9 +254,10 @@ class ModularAgent:
 
     def save(self, folder: Path) -> None:
         """Write the agent into ``folder`` (which must exist and be empty), between trials: each
-        module's predictor and planner file, then ``agent.json`` (written atomically) with the
-        counters, the gate's state and the SHA-256 of every module file, so that a file changed
-        or swapped between modules is found at :meth:`load`."""
+        module's predictor file and, when its planner keeps a state (:meth:`Planner.state_dict`),
+        its planner file; then ``agent.json`` (written atomically) with the counters, the gate's
+        state and the SHA-256 of every module file, so that a file changed or swapped between
+        modules is found at :meth:`load`."""
         folder = Path(folder)
         files: dict[str, str] = {}
         for i, m in enumerate(self.modules):
@@ -259,7 +265,11 @@ class ModularAgent:
                 raise RuntimeError("save() between trials only: module has pending transitions")
             m.predictor.save(folder / f"module{i}.predictor")
             files[f"module{i}.predictor"] = file_sha256(folder / f"module{i}.predictor")
-            if m.planner.save(folder / f"module{i}.planner"):  # its values: a loaded agent acts as it did
+            planner_state = m.planner.state_dict()
+            if planner_state is not None:  # its values: a loaded agent acts as it did
+                meta = {"kind": self.cfg.planner.kind, "n_states": self.n_states, "n_actions": self.n_actions}
+                write_arrays(folder / f"module{i}.planner", PLANNER_FILE_FORMAT, PLANNER_FILE_VERSION, meta,
+                             planner_state)  # fmt: skip
                 files[f"module{i}.planner"] = file_sha256(folder / f"module{i}.planner")
         state = {
             "format": CHECKPOINT_FORMAT,
@@ -367,7 +377,7 @@ class ModularAgent:
             m.predictor = predictor
             m.steps_selected, m.held = steps[i], held[i]
             if f"module{i}.planner" in files:
-                m.planner.load(folder / f"module{i}.planner")
+                self._load_planner(m.planner, folder / f"module{i}.planner")
             elif m.predictor.n_transitions:
                 m.planner.plan(m.predictor.planning_model())
             modules.append(m)
@@ -386,6 +396,20 @@ class ModularAgent:
             raise bad("gate.selected", f"{selected} is not a module index (n_modules {n})")
         self.modules, self.gate, self.active = modules, gate, active
         self.feed_left, self.feed_trials_left = feed_left, feed_trials_left
+
+    def _load_planner(self, planner: Planner, path: Path) -> None:
+        """Restore ``planner`` from the planner file at ``path``; a ``ValueError`` names the file."""
+        meta, state = read_arrays(path, PLANNER_FILE_FORMAT, PLANNER_FILE_VERSION)
+        want = {"kind": self.cfg.planner.kind, "n_states": self.n_states, "n_actions": self.n_actions}
+        for key, value in want.items():
+            if meta.get(key) != value:
+                raise ValueError(f"{path}: {key}: {meta.get(key)!r}, but this run's planner has {value!r}")
+        try:
+            planner.load_state_dict(state)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        except (KeyError, TypeError, IndexError) as exc:  # a plugin planner's load_state_dict that does not check
+            raise ValueError(f"{path}: the planner cannot restore this state ({type(exc).__name__}: {exc})") from None
 
     def _read_held(self, held: Any, n: int, bad: Any) -> list[list[list[Transition]]]:
         """agent.json's held trials per module, checked: transitions of this environment."""

@@ -83,30 +83,56 @@ def test_act_is_seeded_epsilon_greedy():
     assert all(explorer.act(3, explore=False) == explorer.act(3, explore=False) for _ in range(5))
 
 
-def test_save_load_state(tmp_path):
+def test_state_dict_round_trip(tmp_path):
+    from modlearn.io import read_arrays, write_arrays
+
     pred = CountsPredictor(CountsPredictor.Config(), n_states=S, n_actions=A)
     rng = np.random.default_rng(2)
     for _ in range(20):
         pred.update(*trial(rng))
     p = DPPlanner(DPPlanner.Config(gamma=0.95), n_states=S, n_actions=A)
     p.plan(pred.planning_model())
-    p.save(tmp_path / "dp.npz")
-    q = DPPlanner(DPPlanner.Config(gamma=0.95), n_states=S, n_actions=A)
-    q.load(tmp_path / "dp.npz")
+    p.act(3)  # the generator has moved
+    write_arrays(tmp_path / "dp", "test", 1, {}, p.state_dict())  # through a file, as the learner keeps it
+    state = read_arrays(tmp_path / "dp", "test", 1).arrays
+    q = DPPlanner(DPPlanner.Config(gamma=0.95), n_states=S, n_actions=A, seed=5)
+    q.load_state_dict(state)
     for s in range(S):
         np.testing.assert_array_equal(p.q_values(s), q.q_values(s))
+    assert [p.act(s) for s in range(S)] == [q.act(s) for s in range(S)]  # the generator's state too
     q.plan(pred.planning_model())  # warm from the loaded values: one sweep confirms convergence
     assert q.stats["sweeps"] == 1 and q.stats["converged"]
-    (tmp_path / "junk.npz").write_bytes(b"junk")
-    with pytest.raises(ValueError, match="junk.npz"):
-        q.load(tmp_path / "junk.npz")
-    with pytest.raises(ValueError, match="dp.npz"):
-        DPPlanner(DPPlanner.Config(), n_states=S + 1, n_actions=A).load(tmp_path / "dp.npz")
+    kept = p.state_dict()
+    frozen = {k: v.copy() for k, v in kept.items()}
+    pred.update(*trial(rng))
+    p.plan(pred.planning_model())  # changes V in place
+    assert not np.array_equal(p.V, frozen["V"])
+    assert all(np.array_equal(frozen[k], v) for k, v in kept.items())  # state_dict() gave copies
 
 
-def test_a_file_of_the_older_format_is_refused_naming_file_and_version(tmp_path):
-    old = tmp_path / "v1.npz"  # version 1 was an .npz of its own
-    np.savez(old, V=np.zeros(S))
-    with pytest.raises(ValueError, match=r"version 1 \(an .npz\), written by an older modlearn") as exc:
-        DPPlanner(DPPlanner.Config(), n_states=S, n_actions=A).load(old)
-    assert str(old) in str(exc.value)
+@pytest.mark.parametrize(
+    ("change", "problem"),
+    [
+        (lambda st: st.pop("qrow"), "qrow"),
+        (lambda st: st.update(extra=np.zeros(1)), "extra"),
+        (lambda st: st.update(V=np.zeros(S + 1)), "inconsistent shapes"),
+        (lambda st: st.update(V=st["V"].astype(np.float32)), "not float64"),
+        (lambda st: st.update(row_action=np.full_like(st["row_action"], A)), "out of range"),
+        (lambda st: st.update(gamma=np.array(0.5)), "computed with 0.5"),
+        (lambda st: st.update(solved=np.array(1)), "solved"),
+        (lambda st: st.update(rng=st["rng"][:5]), "rng"),
+        (lambda st: st.update(rng=st["rng"].astype(np.int64)), "rng"),
+    ],
+)
+def test_a_bad_state_is_refused_naming_the_problem_and_changes_nothing(change, problem):
+    pred = CountsPredictor(CountsPredictor.Config(), n_states=S, n_actions=A)
+    pred.update(*trial(np.random.default_rng(3)))
+    p = DPPlanner(DPPlanner.Config(gamma=0.95), n_states=S, n_actions=A)
+    p.plan(pred.planning_model())
+    state = p.state_dict()
+    change(state)
+    q = DPPlanner(DPPlanner.Config(gamma=0.95), n_states=S, n_actions=A)
+    before = q.state_dict()
+    with pytest.raises(ValueError, match=problem):
+        q.load_state_dict(state)
+    assert all(np.array_equal(before[k], v) for k, v in q.state_dict().items())

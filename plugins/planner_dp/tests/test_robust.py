@@ -136,15 +136,14 @@ def test_returns_correct_the_model_value():
     assert p.q_values(0)[0] == pytest.approx(0.9 / 3 + 2 * g00 / 3)
 
 
-def test_returns_are_saved_and_loaded(tmp_path):
+def test_returns_are_kept_in_the_state():
     m = model_of(4, 3, [(0, 0, [(1, 1.0, 0.0, False)]), (1, 0, [(2, 1.0, 1.0, True)])], visits=[1, 1])
     p = robust(gamma=0.9, return_weight=2.0)
     p.begin_trial()
     p.observe(Transition(0, 0, 3, 0.5, True))
     p.plan(m)
-    assert p.save(tmp_path / "p.planner")
     q = robust(gamma=0.9, return_weight=2.0)
-    q.load(tmp_path / "p.planner")
+    q.load_state_dict(p.state_dict())
     np.testing.assert_array_equal(q.q_values(0), p.q_values(0))
     assert (q._ret_n, q._ret_sum) == (p._ret_n, p._ret_sum) == ({0: 1}, {0: 0.5})
     q.plan(m)  # re-planning uses the loaded returns
@@ -152,28 +151,23 @@ def test_returns_are_saved_and_loaded(tmp_path):
     assert q.q_values(0)[0] == pytest.approx((0.9 * 2 + 0.5) / 3)  # weight 1 / (1 + 2) on the return 0.5
 
 
-def test_a_bad_returns_array_is_refused_naming_the_file(tmp_path):
-    from modlearn.io import read_arrays, write_arrays
-    from modlearn_planner_dp.robust import RobustDPPlanner as R
-
+def test_a_bad_returns_array_is_refused_naming_it():
     p = robust(gamma=0.9, return_weight=1.0)
     p.begin_trial()
     p.observe(Transition(0, 0, 3, 0.5, True))
-    p.save(tmp_path / "p.planner")
-    meta, arrays = read_arrays(tmp_path / "p.planner", R.format_name, R.format_version)
-    for name, value, problem in [("ret_key", np.array([99], np.int64), "out of range"),
-                                 ("ret_n", np.array([0], np.int64), "below 1"),
-                                 ("ret_sum", np.array([np.nan]), "not finite"),
-                                 ("ret_n", np.array([1, 1], np.int64), "inconsistent shapes"),
-                                 ("ret_sum", np.array([1], np.int64), "wrong dtype")]:  # fmt: skip
-        write_arrays(tmp_path / "bad.planner", R.format_name, R.format_version, meta, {**arrays, name: value})
+    state = p.state_dict()
+    for name, value, problem in [("ret_key", np.array([99], np.int64), "ret_key: .*out of range"),
+                                 ("ret_n", np.array([0], np.int64), "ret_n.*below 1"),
+                                 ("ret_sum", np.array([np.nan]), "ret_sum: .*not finite"),
+                                 ("ret_n", np.array([1, 1], np.int64), "ret_n.*inconsistent shapes"),
+                                 ("ret_sum", np.array([1], np.int64), "ret_sum: .*wrong dtype")]:  # fmt: skip
         fresh = robust(gamma=0.9, return_weight=1.0)
-        with pytest.raises(ValueError, match=f"bad.planner.*{problem}"):
-            fresh.load(tmp_path / "bad.planner")
+        with pytest.raises(ValueError, match=problem):
+            fresh.load_state_dict({**state, name: value})
         assert fresh._ret_n == {} and not fresh._solved  # nothing was changed
-    DPPlanner(DPPlanner.Config(gamma=0.9), n_states=4, n_actions=3).save(tmp_path / "dp.planner")
-    with pytest.raises(ValueError, match="dp.planner"):
-        robust(gamma=0.9).load(tmp_path / "dp.planner")  # a dp file is not a dp_robust one
+    dp_state = DPPlanner(DPPlanner.Config(gamma=0.9), n_states=4, n_actions=3).state_dict()
+    with pytest.raises(ValueError, match="ret_key"):
+        robust(gamma=0.9).load_state_dict(dp_state)  # a dp state is not a dp_robust one: the returns are missing
 
 
 # (posterior and bonus need the model's counts, row_visits, which the kit's model does not have)
@@ -222,7 +216,9 @@ def test_learner_feeds_the_trial_and_a_resumed_run_acts_like_an_uninterrupted_on
     strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]  # noqa: E731
     assert strip(read_metrics(tmp_path / "part")) == strip(full)
     from modlearn.io import read_arrays
+    from modlearn.learner import PLANNER_FILE_FORMAT, PLANNER_FILE_VERSION
 
-    _meta, arrays = read_arrays(tmp_path / "full" / "checkpoint" / "module0.planner", RobustDPPlanner.format_name,
-                                RobustDPPlanner.format_version)  # fmt: skip
+    meta, arrays = read_arrays(tmp_path / "full" / "checkpoint" / "module0.planner", PLANNER_FILE_FORMAT,
+                               PLANNER_FILE_VERSION)  # fmt: skip
+    assert meta["kind"] == "dp_robust"
     assert len(arrays["ret_key"]) > 0 and arrays["ret_n"].min() >= 1  # the returns went into the checkpoint

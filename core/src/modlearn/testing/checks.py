@@ -253,7 +253,9 @@ def check_planner(make: Callable[[], Planner], *, gamma: float | None = None) ->
     """Check the :class:`~modlearn.interfaces.Planner` contract on :func:`small_chain_model`.
 
     ``make()`` must build a planner for 6 states and 2 actions with a discount ``gamma`` < 1
-    (read from ``planner.config.gamma`` when present).
+    (read from ``planner.config.gamma`` when present). A ``state_dict()`` that is not None must
+    survive :func:`modlearn.io.write_arrays` / ``read_arrays``, restore the same Q and acting in a
+    fresh planner, and without any one of its arrays be refused with a ``ValueError`` naming it.
     """
     planner = make()
     if not isinstance(planner, Planner):
@@ -285,16 +287,39 @@ def check_planner(make: Callable[[], Planner], *, gamma: float | None = None) ->
         p.reseed(123)
     if [planner.act(s) for s in range(5) for _ in range(20)] != [twin.act(s) for s in range(5) for _ in range(20)]:
         raise _fail(planner, "reseed(seed) must restart the generator: two reseeded planners act the same")
-    with tempfile.TemporaryDirectory() as tmp:
+    state = planner.state_dict()
+    if state is None:
+        return
+    if not isinstance(state, dict) or not all(
+        isinstance(k, str) and isinstance(v, np.ndarray) and v.dtype.kind in "biuf" for k, v in state.items()
+    ):
+        raise _fail(planner, "state_dict() must be None or a dict of named bool, integer or float numpy arrays")
+    from modlearn.io import read_arrays, write_arrays
+
+    with tempfile.TemporaryDirectory() as tmp:  # through a file, as the learner keeps it
         path = Path(tmp) / "planner"
-        if planner.save(path):
-            loaded = make()
-            loaded.load(path)
-            for s in range(5):
-                if not np.allclose(loaded.q_values(s), planner.q_values(s)):
-                    raise _fail(planner, "load(save()) must give the same Q values")
-        elif path.exists():
-            raise _fail(planner, "save() wrote a file but returned False (the learner would not keep it)")
+        write_arrays(path, "check_planner", 1, {}, state)
+        state = read_arrays(path, "check_planner", 1).arrays
+    loaded = make()
+    try:
+        loaded.load_state_dict(state)
+    except ValueError as exc:
+        raise _fail(planner, f"load_state_dict() refused what state_dict() gave: {exc}") from None
+    if not all(np.array_equal(loaded.q_values(s), planner.q_values(s)) for s in range(5)):
+        raise _fail(planner, "load_state_dict(state_dict()) must give the same Q values")
+    for p in (planner, loaded):
+        p.reseed(7)
+    if [planner.act(s) for s in range(5) for _ in range(20)] != [loaded.act(s) for s in range(5) for _ in range(20)]:
+        raise _fail(planner, "a planner restored by load_state_dict(state_dict()) must act like the original")
+    for name in sorted(state):
+        try:
+            make().load_state_dict({k: v for k, v in state.items() if k != name})
+        except ValueError as exc:
+            if name not in str(exc):
+                raise _fail(planner, f"load_state_dict() of a state without '{name}' raised ValueError({exc!r}), "
+                            f"which does not name '{name}'") from None  # fmt: skip
+        else:
+            raise _fail(planner, f"load_state_dict() of a state without '{name}' must raise ValueError naming it")
 
 
 # --- gate ------------------------------------------------------------------------------------

@@ -21,18 +21,36 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from pathlib import Path
-from typing import ClassVar, Literal
+from typing import Literal
 
 import numpy as np
 from modlearn import ComponentConfig, Planner, PlanningModel
-from modlearn.io import FileFormatError, read_arrays, write_arrays
 from pydantic import Field
 
-#: The format name of a saved planner (a :func:`modlearn.io.write_arrays` container).
-FORMAT_NAME = "modlearn-planner_dp"
-#: Version of its contents (1: an .npz of its own, before the container).
-FORMAT_VERSION = 2
+_WORD = (1 << 64) - 1
+
+
+def _generator_words(rng: np.random.Generator) -> np.ndarray:
+    """A PCG64 generator's state as six uint64 words (state and increment, 128 bits each, high
+    word first; has_uint32; uinteger), for a :meth:`Planner.state_dict`."""
+    st = rng.bit_generator.state
+    if st["bit_generator"] != "PCG64":
+        raise TypeError(f"_generator_words: a {st['bit_generator']} generator, not PCG64")
+    s, inc = int(st["state"]["state"]), int(st["state"]["inc"])
+    return np.array([s >> 64, s & _WORD, inc >> 64, inc & _WORD, st["has_uint32"], st["uinteger"]], np.uint64)
+
+
+def _generator_from_words(words: np.ndarray) -> np.random.Generator:
+    """The generator :func:`_generator_words` described; ``ValueError`` if ``words`` are not such."""
+    if words.dtype != np.uint64 or words.shape != (6,):
+        raise ValueError(f"rng: {words.dtype} array of shape {words.shape}, not six uint64 words")
+    w = [int(x) for x in words]
+    if w[4] > 1 or w[5] > 0xFFFFFFFF:
+        raise ValueError("rng: has_uint32 or uinteger out of range")
+    rng = np.random.Generator(np.random.PCG64())
+    state = {"state": w[0] << 64 | w[1], "inc": w[2] << 64 | w[3]}
+    rng.bit_generator.state = {"bit_generator": "PCG64", "state": state, "has_uint32": w[4], "uinteger": w[5]}
+    return rng
 
 
 def _kernels():
@@ -259,69 +277,52 @@ class DPPlanner(Planner):
             return int(ties[0])
         return int(ties[rng.integers(len(ties))])
 
-    # --- files ----------------------------------------------------------------------------------
+    # --- state ----------------------------------------------------------------------------------
 
-    #: the container's format name and version (a subclass that saves more has its own)
-    format_name: ClassVar[str] = FORMAT_NAME
-    format_version: ClassVar[int] = FORMAT_VERSION
-    #: version 1 files, before the container (``read_arrays``' ``older``)
-    older_formats: ClassVar[dict[bytes, str]] = {b"PK\x03\x04": "version 1 (an .npz)"}
-
-    def _extra_arrays(self) -> dict[str, np.ndarray]:
-        """Arrays a subclass saves besides ``dp``'s (default: none)."""
+    def _extra_state(self) -> dict[str, np.ndarray]:
+        """Arrays a subclass keeps besides ``dp``'s (default: none)."""
         return {}
 
-    def _read_extra(self, arrays: dict[str, np.ndarray], bad: Callable[[str], FileFormatError]) -> Callable[[], None]:
-        """Check a subclass' arrays of a loaded file (raise ``bad(problem)``) and return what
-        sets them, called once the whole file passed (default: none to check)."""
+    def _check_extra(self, state: dict[str, np.ndarray]) -> Callable[[], None]:
+        """Check a subclass' arrays of a state to load (raise ``ValueError`` naming the problem)
+        and return what sets them, called once the whole state passed (default: none to check)."""
         return lambda: None
 
-    def save(self, path: Path) -> bool:
-        """One file in modlearn's array container (:func:`modlearn.io.write_arrays`, written
-        atomically): V, the rows' Q, the per-state visits and the generator's state."""
-        meta = {"n_states": self.n_states, "n_actions": self.n_actions, "gamma": self.gamma, "unknown": self.unknown,
-                "solved": self._solved, "rng": self.rng.bit_generator.state}  # fmt: skip
-        write_arrays(path, self.format_name, self.format_version, meta, {"V": self.V, "state_ptr": self._state_ptr,
-                     "row_action": self._row_action, "qrow": self._qrow, "state_visits": self._state_visits,
-                     **self._extra_arrays()})  # fmt: skip
-        return True
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Copies of V, the rows' Q, the per-state visits, whether a model was solved, the
+        generator's state and the gamma and unknown value they were computed with."""
+        return {"V": self.V.copy(), "state_ptr": self._state_ptr.copy(), "row_action": self._row_action.copy(),
+                "qrow": self._qrow.copy(), "state_visits": self._state_visits.copy(), "solved": np.array(self._solved),
+                "gamma": np.array(self.gamma), "unknown": np.array(self.unknown),
+                "rng": _generator_words(self.rng), **self._extra_state()}  # fmt: skip
 
-    def load(self, path: Path) -> None:
-        path = Path(path)
-
-        def bad(problem: str) -> FileFormatError:
-            return FileFormatError(f"{path}: not a readable {self.kind} planner file: {problem}")
-
-        meta, arrays = read_arrays(path, self.format_name, self.format_version, older=self.older_formats)
-        names = {"V", "state_ptr", "row_action", "qrow", "state_visits", *self._extra_arrays()}
-        if set(arrays) != names:
-            raise bad(f"arrays {sorted(arrays)} are not {sorted(names)}")
-        try:
-            size = (int(meta["n_states"]), int(meta["n_actions"]))
-            gamma, unknown, solved, rng = float(meta["gamma"]), float(meta["unknown"]), bool(meta["solved"]), meta["rng"]
-        except (KeyError, TypeError, ValueError) as exc:
-            raise bad(f"the metadata lacks a field ({exc})") from None
-        if size != (self.n_states, self.n_actions):
-            raise bad(f"planner for {size[0]} x {size[1]}, this one is {self.n_states} x {self.n_actions}")
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        names = {"V", "state_ptr", "row_action", "qrow", "state_visits", "solved", "gamma", "unknown", "rng",
+                 *self._extra_state()}  # fmt: skip
+        if set(state) != names:
+            raise ValueError(f"{self.kind} planner state: arrays {sorted(state)} are not {sorted(names)}")
+        scalars = {k: state[k] for k in ("solved", "gamma", "unknown")}
+        if any(v.shape != () for v in scalars.values()) or scalars["solved"].dtype != np.bool_ or any(
+            scalars[k].dtype != np.float64 for k in ("gamma", "unknown")
+        ):
+            raise ValueError("solved, gamma, unknown: not a bool and two float64 scalars")
+        gamma, unknown = float(state["gamma"]), float(state["unknown"])
         if (gamma, unknown) != (self.gamma, self.unknown):
-            raise bad(f"written with gamma {gamma}, unknown value {unknown}; this planner has {self.gamma}, {self.unknown}")
-        V, sp, ra, q, visits = (arrays[k] for k in ("V", "state_ptr", "row_action", "qrow", "state_visits"))
+            raise ValueError(f"gamma, unknown: the state was computed with {gamma}, {unknown}; this planner has "
+                             f"{self.gamma}, {self.unknown}")  # fmt: skip
+        V, sp, ra, q, visits = (state[k] for k in ("V", "state_ptr", "row_action", "qrow", "state_visits"))
         if (V.shape != (self.n_states,) or sp.shape != (self.n_states + 1,) or ra.ndim != 1 or ra.shape != q.shape
                 or visits.shape != (self.n_states,) or int(sp[-1]) != len(q) or int(sp[0]) != 0
                 or np.any(np.diff(sp) < 0)):  # fmt: skip
-            raise bad("arrays of inconsistent shapes")
-        if any(arrays[k].dtype != np.float64 for k in ("V", "qrow", "state_visits")) or any(
-            arrays[k].dtype != np.int64 for k in ("state_ptr", "row_action")
+            raise ValueError(f"arrays of inconsistent shapes for a {self.n_states} x {self.n_actions} planner")
+        if any(state[k].dtype != np.float64 for k in ("V", "qrow", "state_visits")) or any(
+            state[k].dtype != np.int64 for k in ("state_ptr", "row_action")
         ):
-            raise bad("arrays of the wrong dtype")
+            raise ValueError("V, qrow, state_visits not float64 or state_ptr, row_action not int64")
         if len(ra) and (ra.min() < 0 or ra.max() >= self.n_actions):
-            raise bad("an action is out of range")
-        generator = np.random.default_rng()
-        try:
-            generator.bit_generator.state = rng
-        except (TypeError, ValueError, KeyError) as exc:
-            raise bad(f"the generator's state is not valid ({exc})") from None
-        set_extra = self._read_extra(dict(arrays), bad)
+            raise ValueError("row_action: an action is out of range")
+        generator = _generator_from_words(state["rng"])
+        set_extra = self._check_extra(state)
         set_extra()
         self.V, self._state_ptr, self._row_action, self._qrow, self._state_visits = V, sp, ra, q, visits
-        self._solved, self.rng = solved, generator
+        self._solved, self.rng = bool(state["solved"]), generator

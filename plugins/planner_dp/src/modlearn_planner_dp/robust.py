@@ -31,11 +31,9 @@ The learner tells a planner what happens in a trial through :meth:`begin_trial` 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import ClassVar
 
 import numpy as np
 from modlearn import PlanningModel, Transition
-from modlearn.io import FileFormatError
 from pydantic import Field
 
 from modlearn_planner_dp.planner import DPPlanner
@@ -207,30 +205,26 @@ class RobustDPPlanner(DPPlanner):
         self._cache = out
         return out
 
-    # --- files ----------------------------------------------------------------------------------
+    # --- state ----------------------------------------------------------------------------------
 
-    #: ``dp``'s container with the returns' arrays (``ret_key`` s*A+a, ``ret_n``, ``ret_sum``)
-    format_name: ClassVar[str] = "modlearn-planner_dp_robust"
-    format_version: ClassVar[int] = 1
-    older_formats: ClassVar[dict[bytes, str]] = {}
-
-    def _extra_arrays(self) -> dict[str, np.ndarray]:
-        """The returns folded so far (the last trial's too): they are the values' correction."""
+    def _extra_state(self) -> dict[str, np.ndarray]:
+        """The returns folded so far (the last trial's too), the values' correction: ``ret_key``
+        (s*A+a, sorted), ``ret_n`` (trials), ``ret_sum``."""
         self._fold_returns()
         keys = sorted(self._ret_n)
         return {"ret_key": np.array(keys, np.int64), "ret_n": np.array([self._ret_n[k] for k in keys], np.int64),
                 "ret_sum": np.array([self._ret_sum[k] for k in keys], np.float64)}  # fmt: skip
 
-    def _read_extra(self, arrays: dict[str, np.ndarray], bad: Callable[[str], FileFormatError]) -> Callable[[], None]:
-        key, n, total = arrays["ret_key"], arrays["ret_n"], arrays["ret_sum"]
+    def _check_extra(self, state: dict[str, np.ndarray]) -> Callable[[], None]:
+        key, n, total = state["ret_key"], state["ret_n"], state["ret_sum"]
         if key.ndim != 1 or key.shape != n.shape or key.shape != total.shape:
-            raise bad("the returns' arrays are of inconsistent shapes")
+            raise ValueError("ret_key, ret_n, ret_sum: the returns' arrays are of inconsistent shapes")
         if key.dtype != np.int64 or n.dtype != np.int64 or total.dtype != np.float64:
-            raise bad("the returns' arrays are of the wrong dtype")
+            raise ValueError("ret_key, ret_n, ret_sum: the returns' arrays are of the wrong dtype")
         if len(key) and (key.min() < 0 or key.max() >= self.n_states * self.n_actions or np.any(np.diff(key) <= 0)):
-            raise bad("a return's pair is out of range or repeated")
+            raise ValueError("ret_key: a return's pair is out of range or repeated")
         if np.any(n < 1) or not np.all(np.isfinite(total)):
-            raise bad("a return's count is below 1 or its sum not finite")
+            raise ValueError("ret_n, ret_sum: a return's count is below 1 or its sum not finite")
 
         def restore() -> None:
             self._ret_n = dict(zip(key.tolist(), n.tolist(), strict=True))
