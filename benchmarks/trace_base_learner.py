@@ -65,9 +65,9 @@ def main() -> None:
             state = nxt
             if term or trunc:
                 break
-        outcome = Outcome(info["outcome"]).name.lower() if info["outcome"] else "timeout"
+        outcome = info["outcome_detail"]  # the pymunk task's own case, as metrics.jsonl records it
         agent.end_trial()
-        wins.append(outcome.startswith("success"))
+        wins.append(info["outcome"] is Outcome.SUCCESS)
         revisits = sum(c - 1 for c in seen.values())
         unknown = sum(p[3] == 0 for p in path)
         if lo <= trial < hi:
@@ -78,7 +78,7 @@ def main() -> None:
                 g = p[6] + cfg.agent.planner.gamma * g
             acc["model value"].append(path[k][2])
             acc["observed return"].append(g)
-            acc["success"].append(outcome.startswith("success"))
+            acc["success"].append(info["outcome"] is Outcome.SUCCESS)
             acc["steps"].append(len(path))
             acc["revisits"].append(revisits)
             acc["self-loop steps"].append(sum(p[0] == p[5] for p in path[k:]))

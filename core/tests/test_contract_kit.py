@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from modlearn import Outcome
 from modlearn.gates import FitGate, OracleGate, PaperGate
 from modlearn.testing import check_environment, check_gate, check_planner, check_predictor, gate_input
 from toys import ToyEnv, ToyPlanner, ToyPredictor
@@ -9,6 +10,41 @@ def test_toys_pass_the_kit():
     check_environment(lambda: ToyEnv())
     check_predictor(lambda: ToyPredictor(n_states=40, n_actions=3))
     check_planner(lambda: ToyPlanner(n_states=6, n_actions=2, seed=0))
+
+
+def _ends_with(**fields):
+    """A toy corridor whose info at the trial's end is changed by ``fields``."""
+
+    class Changed(ToyEnv):
+        def step(self, action):
+            state, reward, terminated, truncated, info = super().step(action)
+            return state, reward, terminated, truncated, info | (fields if terminated or truncated else {})
+
+    return Changed
+
+
+@pytest.mark.parametrize(("fields", "problem"), [
+    ({"outcome": Outcome.TIMEOUT}, "terminated trial must report Outcome.SUCCESS or Outcome.FAILURE"),
+    ({"outcome": 7}, r"info\['outcome'\] must be a modlearn.Outcome"),
+    ({"outcome_detail": 3}, r"info\['outcome_detail'\] must be a str"),
+])  # fmt: skip
+def test_kit_catches_an_environment_that_reports_its_end_wrongly(fields, problem):
+    with pytest.raises(AssertionError, match=problem):
+        check_environment(_ends_with(**fields))
+
+
+def test_kit_catches_an_environment_that_reports_an_end_while_running():
+    class Early(ToyEnv):
+        def step(self, action):
+            state, reward, terminated, truncated, info = super().step(action)
+            return state, reward, terminated, truncated, {**info, "outcome": Outcome.FAILURE}
+
+    with pytest.raises(AssertionError, match="Outcome.NONE until the trial ends"):
+        check_environment(lambda: Early(ToyEnv.Config(length=40, max_steps=30)))
+
+
+def test_kit_passes_an_environment_that_names_its_ends():
+    check_environment(_ends_with(outcome_detail="reached_the_end"))
 
 
 def test_paper_and_fit_gates_pass_the_kit():

@@ -60,8 +60,9 @@ class ScriptDrive(Drive):
 
 class ScriptPerception(Perception):
     """Plays ``episodes[seed]``: the reset frame, then one frame a read; a frame is
-    ``(state, outcome)`` (``done`` when the outcome is not NONE) and is kickable when its state
-    is 3. A read takes ``read_s[frame]`` seconds of ``clock`` (0 if not given)."""
+    ``(state, outcome)`` or ``(state, outcome, outcome_detail)`` (``done`` when the outcome is not
+    NONE) and is kickable when its state is 3. A read takes ``read_s[frame]`` seconds of ``clock``
+    (0 if not given)."""
 
     kind = "script"
     n_states = 4
@@ -84,9 +85,9 @@ class ScriptPerception(Perception):
         self.frame += 1
 
     def observe(self) -> Observation:
-        state, outcome = self.frames[self.frame]
-        done = outcome is not Outcome.NONE
-        return Observation(state, kick_ready=state == 3, done=done, info={"outcome": outcome, "frames": self.frame},
+        state, outcome, *detail = self.frames[self.frame]
+        info = {"outcome": outcome, "frames": self.frame} | ({"outcome_detail": detail[0]} if detail else {})
+        return Observation(state, kick_ready=state == 3, done=outcome is not Outcome.NONE, info=info,
                            stamp=self.clock())  # fmt: skip
 
 
@@ -148,20 +149,22 @@ def test_hold_max_frames_and_no_hold_decide_anew():
 
 
 def test_the_end_of_an_episode_is_recorded_and_its_cycle_acts_on_the_next_one():
-    eps = [[(0, N), (0, N), (3, N), (1, Outcome.SUCCESS_LEFT)], [(2, N), (2, Outcome.TIMEOUT)]]
+    eps = [[(0, N), (0, N), (3, N), (1, Outcome.SUCCESS, "success_left")], [(2, N), (2, Outcome.TIMEOUT)]]
     steps, _, drive, stats, _ = make(eps)
     drive.kicks = 2  # kicks before the run are no episode's
     steps.reset(seed=0)
     assert steps.in_episode and steps.episode == 0
     assert steps.step(9)[:4] == (3, 0.0, False, False)
-    assert steps.step(13) == (1, 0.0, True, False, {"outcome": Outcome.SUCCESS_LEFT, "frames": 3})
+    assert steps.step(13) == (1, 0.0, True, False, {"outcome": Outcome.SUCCESS, "frames": 3,
+                                                    "outcome_detail": "success_left"})  # fmt: skip
     assert not steps.in_episode and steps.episode == 1
-    assert stats.episodes == [{"episode": 0, "outcome": "success_left", "frames": 3, "kicks": 1}]  # the kick in state 3
+    # the perception's detail, and the kick in state 3
+    assert stats.episodes == [{"episode": 0, "outcome": "success_left", "frames": 3, "kicks": 1}]
     assert drive.actions == [9, 13]
     steps.reset(seed=1)
     assert steps.step(22) == (2, 0.0, False, True, {"outcome": Outcome.TIMEOUT, "frames": 1})  # a timeout truncates
     assert drive.actions == [9, 13, 22]  # the cycle that saw the end drove the next episode's first action
-    assert stats.episodes[-1] == {"episode": 1, "outcome": "timeout", "frames": 1, "kicks": 0}
+    assert stats.episodes[-1] == {"episode": 1, "outcome": "timeout", "frames": 1, "kicks": 0}  # no detail: the name
 
 
 def test_a_perception_without_outcome_codes_ends_the_episode_too():
@@ -217,7 +220,7 @@ def reference(episodes, hold_action: bool, hold_max_frames: int) -> tuple[list[t
     decided, action, held = episodes[0][0][0], agent.act(episodes[0][0][0]), 0
     while True:
         frame += 1
-        state, outcome = episodes[ep][frame]
+        state, outcome = episodes[ep][frame][:2]
         acted_on = state
         if outcome is not N:
             agent.observe(decided, action, state, 0.0, outcome is not Outcome.TIMEOUT)
@@ -238,7 +241,7 @@ def reference(episodes, hold_action: bool, hold_max_frames: int) -> tuple[list[t
 
 episode_st = st.tuples(
     st.lists(st.tuples(st.integers(0, 3), st.just(N)), min_size=1, max_size=12),
-    st.tuples(st.integers(0, 3), st.sampled_from([Outcome.SUCCESS_LEFT, Outcome.INTERCEPTED, Outcome.TIMEOUT])),
+    st.tuples(st.integers(0, 3), st.sampled_from([Outcome.SUCCESS, Outcome.FAILURE, Outcome.TIMEOUT])),
 ).map(lambda t: [*t[0], t[1]])
 
 

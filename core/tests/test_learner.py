@@ -2,12 +2,14 @@
 the opening, trial-level assignment, doubtful trials held back, the hand-over to a new module,
 freeze(), the rollout shared by training and evaluation, and the planner's state in checkpoints."""
 
+import types
+
 import numpy as np
 import pytest
 import yaml
 from conftest import TOY_CONFIG
 from modlearn.config import validate_config
-from modlearn.interfaces import GateDecision, GateInput, Transition
+from modlearn.interfaces import GateDecision, GateInput, Outcome, Transition
 from modlearn.learner import ModularAgent, derive_seed
 from modlearn.training import rollout, run_length, run_trial
 from toys import ToyEnv
@@ -175,7 +177,7 @@ def test_run_trial_is_the_rollout_plus_the_trial_s_end(toy_registry):
     ep = rollout(envs[1], agents[1], 0, "push", derive_seed(cfg.seed, 0, 5), max_steps=4)
     assert ep.steps <= 4 and len(ep.selected) == ep.steps
     assert (rec["steps"], rec["selected"], rec["outcome"], rec["reward"]) == (
-        ep.steps, run_length(ep.selected), ep.outcome.name.lower(), round(ep.reward, 6))
+        ep.steps, run_length(ep.selected), ep.detail, round(ep.reward, 6))
     assert agents[1].end_trial() == rec["updated_modules"]
 
 
@@ -187,6 +189,40 @@ def _trained_toy_agent(registry):
         agent.observe(s, 1, s + 1, 1.0 if s == 4 else 0.0, s == 4)
     agent.end_trial()
     return cfg, agent
+
+
+class PushAgent:
+    """Always pushes (action 1); learns nothing."""
+
+    def begin_trial(self, trial, opponent=None):
+        pass
+
+    def act(self, state, *, explore=True):
+        return 1
+
+    def observe(self, state, action, next_state, reward, terminal):
+        return types.SimpleNamespace(selected=0, added_module=False)
+
+
+class NamedEnds(ToyEnv):
+    """The toy corridor naming its own ends in ``info["outcome_detail"]``."""
+
+    def step(self, action):
+        state, reward, terminated, truncated, info = super().step(action)
+        info["outcome_detail"] = "goal" if terminated else "out_of_time" if truncated else "running"
+        return state, reward, terminated, truncated, info
+
+
+@pytest.mark.parametrize(("env", "max_steps", "outcome", "detail"), [
+    (NamedEnds(ToyEnv.Config(length=2, max_steps=50)), None, Outcome.SUCCESS, "goal"),
+    (NamedEnds(ToyEnv.Config(length=6, max_steps=1)), None, Outcome.TIMEOUT, "out_of_time"),
+    (NamedEnds(ToyEnv.Config(length=6, max_steps=50)), 1, Outcome.TIMEOUT, "timeout"),  # cut short by the rollout
+    (ToyEnv(ToyEnv.Config(length=2, max_steps=50)), None, Outcome.SUCCESS, "success"),  # no detail: the name
+    (ToyEnv(ToyEnv.Config(length=6, max_steps=1)), None, Outcome.TIMEOUT, "timeout"),
+])  # fmt: skip
+def test_an_episode_names_the_environment_s_detail_else_the_generic_outcome(env, max_steps, outcome, detail):
+    ep = rollout(env, PushAgent(), 0, "push", 0, max_steps=max_steps)
+    assert (ep.outcome, ep.detail) == (outcome, detail)
 
 
 def test_a_planner_without_state_has_no_file_and_is_re_planned_on_load(toy_registry, tmp_path):

@@ -47,7 +47,7 @@ class ToyEnv(Environment):
             self._pos += 1
         done = self._pos >= self.n_states - 1
         trunc = not done and self._t >= self.config.max_steps
-        outcome = Outcome.SUCCESS_LEFT if done else (Outcome.TIMEOUT if trunc else Outcome.NONE)
+        outcome = Outcome.SUCCESS if done else (Outcome.TIMEOUT if trunc else Outcome.NONE)
         return self._pos, float(done), done, trunc, {"outcome": outcome, "opponent_policy": self._policy}
 
 

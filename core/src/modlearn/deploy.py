@@ -193,10 +193,11 @@ def _perceived_outcome(info: Mapping[str, Any]) -> Outcome:
 
 
 def _episode_record(episode: int, obs: Observation, kicks: int) -> dict[str, Any]:
-    """An episode's entry in the summary, from the observation that ended it."""
+    """An episode's entry in the summary, from the observation that ended it: its ``outcome`` is
+    the perception's ``info["outcome_detail"]``, else the name of ``info["outcome"]`` in lower case."""
     outcome = obs.info.get("outcome")
-    name = getattr(outcome, "name", str(outcome)).lower()
-    return {"episode": episode, "outcome": name, "frames": obs.info.get("frames"), "kicks": kicks}
+    name = obs.info.get("outcome_detail") or getattr(outcome, "name", str(outcome)).lower()
+    return {"episode": episode, "outcome": str(name), "frames": obs.info.get("frames"), "kicks": kicks}
 
 
 class RobotStepper:

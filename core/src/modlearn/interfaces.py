@@ -73,19 +73,17 @@ class Component:
 
 
 class Outcome(enum.IntEnum):
-    """How a trial ended (HFO-style codes). ``NONE`` while a trial is running."""
+    """How a trial ended, in any task; ``NONE`` while it runs. The environment names its own
+    case (a pass intercepted, a ball out of bounds) in ``info["outcome_detail"]``."""
 
     NONE = 0
-    SUCCESS_LEFT = 1  #: the ball reached the left teammate untouched by the opponent
-    SUCCESS_RIGHT = 2  #: the ball reached the right teammate untouched by the opponent
-    INTERCEPTED = 3  #: the opponent touched the ball
-    OUT_OF_BOUNDS = 4  #: the ball hit a wall after a kick or left the field
-    BALL_STOPPED = 5  #: the ball came to rest outside every reception zone
-    TIMEOUT = 6  #: the step limit was reached (a truncation, not a termination)
+    SUCCESS = 1  #: the trial ended in the task's goal
+    FAILURE = 2  #: the trial ended without it
+    TIMEOUT = 3  #: the step limit was reached (a truncation, not a termination)
 
     @property
     def is_success(self) -> bool:
-        return self in (Outcome.SUCCESS_LEFT, Outcome.SUCCESS_RIGHT)
+        return self is Outcome.SUCCESS
 
 
 class Environment(Component, ABC):
@@ -96,9 +94,13 @@ class Environment(Component, ABC):
     ``reset`` and ``step`` follow Gymnasium's API; the observation *is* the discrete state index
     in ``range(n_states)``. ``info`` is a fresh dict each call and always holds
 
-    * ``"outcome"``: an :class:`Outcome` (``Outcome.NONE`` until the trial ends),
+    * ``"outcome"``: an :class:`Outcome` (``Outcome.NONE`` until the trial ends; ``TIMEOUT``
+      with ``truncated``, ``SUCCESS`` or ``FAILURE`` with ``terminated``),
     * ``"opponent_policy"``: the name of the other agent's policy in this trial (ground truth,
-      for metrics and the oracle baseline; a learner must not use it otherwise).
+      for metrics and the oracle baseline; a learner must not use it otherwise),
+
+    and, optionally, ``"outcome_detail"``: a ``str``, the task's own name for how the trial ended
+    (``"intercepted"``), which the metrics record (default: the outcome's name, ``"success"``).
 
     The learning schedule chooses the other agent's policy for the next trial through
     ``reset(options={"opponent_policy": name})``; names are listed in ``opponent_policies``.

@@ -15,7 +15,8 @@ if TYPE_CHECKING:
 
 class Stepper(Protocol):
     """What :func:`rollout` steps: ``reset`` and ``step`` as an
-    :class:`~modlearn.interfaces.Environment` has them (``info["outcome"]`` an :class:`Outcome`)."""
+    :class:`~modlearn.interfaces.Environment` has them (``info["outcome"]`` an :class:`Outcome`,
+    ``info["outcome_detail"]`` an optional ``str``)."""
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[int, dict[str, Any]]:
         ...
@@ -28,6 +29,7 @@ class Episode(NamedTuple):
     """What one :func:`rollout` gave."""
 
     outcome: Outcome
+    detail: str  #: the environment's ``info["outcome_detail"]``, else the outcome's name in lower case
     reward: float  #: the sum of the step rewards
     steps: int
     selected: list[int]  #: the module selected at each step
@@ -66,7 +68,9 @@ def rollout(
         total_reward += float(reward)
         state = nxt
         if terminated or truncated:
-            outcome = Outcome(info["outcome"]) if terminated or info["outcome"] else Outcome.TIMEOUT
-            if not terminated and outcome is Outcome.NONE:
+            outcome = reported = Outcome(info["outcome"])
+            if not terminated and reported is Outcome.NONE:  # cut short by max_steps
                 outcome = Outcome.TIMEOUT
-            return Episode(outcome, total_reward, steps, selected, added, sim_time, gate_time)
+            detail = info.get("outcome_detail") if outcome is reported else None
+            return Episode(outcome, str(detail or outcome.name.lower()), total_reward, steps, selected, added,
+                           sim_time, gate_time)  # fmt: skip

@@ -92,7 +92,7 @@ def run_trial(
     return {
         "trial": trial,
         "opponent": opponent,
-        "outcome": ep.outcome.name.lower(),
+        "outcome": ep.detail,
         "success": bool(ep.outcome.is_success),
         "reward": round(ep.reward, 6),
         "steps": ep.steps,

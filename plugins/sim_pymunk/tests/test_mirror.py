@@ -30,11 +30,12 @@ def test_mirrored_actions_against_the_mirrored_blocker_give_the_mirrored_states(
             s, _, term, trunc, info = env.step(int(a))
             states.append(tuple(env.decode_state(s)))
             if term or trunc:
-                outcome = info["outcome"]
+                outcome = info["outcome_detail"]
                 break
         runs.append((states, outcome))
     (right, out_r), (left, out_l) = runs
     assert len(right) > 5 and len(set(right)) > 4
     assert [mirror_state(x) for x in right] == left
-    mirrored_outcome = {1: 2, 2: 1}.get(out_r, out_r)  # a pass to the left teammate becomes one to the right
+    # a pass to the left teammate becomes one to the right
+    mirrored_outcome = {"success_left": "success_right", "success_right": "success_left"}.get(out_r, out_r)
     assert out_l == mirrored_outcome

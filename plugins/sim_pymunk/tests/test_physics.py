@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 from modlearn import Outcome
+from modlearn_sim_pymunk import PassOutcome
 from modlearn_sim_pymunk import PassingEnv
 from modlearn_sim_pymunk.scripted import ScriptedPasser
 from modlearn_sim_pymunk.spaces import encode_action
@@ -80,27 +81,36 @@ def test_kick_goes_along_the_heading() -> None:
         assert abs(abs(v) - env.config.kick_speed) < 1e-6
 
 
-def run_to_end(env: PassingEnv, act, seed: int = 0, policy: str | None = None) -> tuple[Outcome, bool, bool]:  # noqa: ANN001
-    env.reset(seed=seed, options={"opponent_policy": policy} if policy else None)
+def run_to_end(env: PassingEnv, act, seed: int = 0, policy: str | None = None) -> tuple[PassOutcome, bool, bool]:  # noqa: ANN001
+    """How the trial ended (``info["outcome_detail"]``, checked against the generic ``info["outcome"]``)."""
+    _, info = env.reset(seed=seed, options={"opponent_policy": policy} if policy else None)
+    assert (info["outcome"], info["outcome_detail"]) == (Outcome.NONE, "none")
     while True:
         _, _, term, trunc, info = env.step(act(env))
         if term or trunc:
-            return info["outcome"], term, trunc
+            case = PassOutcome(info["outcome_detail"])
+            assert info["outcome"] is case.outcome and case is env.outcome
+            return case, term, trunc
 
 
 def test_each_outcome_code() -> None:
     env = PassingEnv(hold_action=False)
-    assert run_to_end(env, ScriptedPasser("left").act, policy="block_right")[0] is Outcome.SUCCESS_LEFT
-    assert run_to_end(env, ScriptedPasser("right").act, policy="block_left")[0] is Outcome.SUCCESS_RIGHT
-    assert run_to_end(env, ScriptedPasser("left").act, policy="block_left")[0] is Outcome.INTERCEPTED
+    assert run_to_end(env, ScriptedPasser("left").act, policy="block_right")[0] is PassOutcome.SUCCESS_LEFT
+    assert run_to_end(env, ScriptedPasser("right").act, policy="block_left")[0] is PassOutcome.SUCCESS_RIGHT
+    assert run_to_end(env, ScriptedPasser("left").act, policy="block_left")[0] is PassOutcome.INTERCEPTED
     side = far_ball_env(passer_start=(2.0, 1.0, 0.0), ball_start=(2.33, 1.0),  # kicked at the right wall
                         opponent_start=(0.5, 4.5, 0.0))  # fmt: skip
-    assert run_to_end(side, lambda e: STOP)[0] is Outcome.OUT_OF_BOUNDS
+    assert run_to_end(side, lambda e: STOP)[0] is PassOutcome.OUT_OF_BOUNDS
     weak = far_ball_env(passer_start=(2.0, 1.0, math.pi / 2), ball_start=(2.0, 1.33), kick_speed=0.5)
-    assert run_to_end(weak, lambda e: STOP)[0] is Outcome.BALL_STOPPED
+    assert run_to_end(weak, lambda e: STOP)[0] is PassOutcome.BALL_STOPPED
     idle = far_ball_env(max_frames=20)
     outcome, term, trunc = run_to_end(idle, lambda e: STOP)
-    assert outcome is Outcome.TIMEOUT and trunc and not term and idle.frames == 20
+    assert outcome is PassOutcome.TIMEOUT and trunc and not term and idle.frames == 20
+    generic = {c: c.outcome for c in PassOutcome}
+    assert generic == {PassOutcome.NONE: Outcome.NONE, PassOutcome.SUCCESS_LEFT: Outcome.SUCCESS,
+                       PassOutcome.SUCCESS_RIGHT: Outcome.SUCCESS, PassOutcome.INTERCEPTED: Outcome.FAILURE,
+                       PassOutcome.OUT_OF_BOUNDS: Outcome.FAILURE, PassOutcome.BALL_STOPPED: Outcome.FAILURE,
+                       PassOutcome.TIMEOUT: Outcome.TIMEOUT}  # fmt: skip
 
 
 def test_rewards() -> None:
@@ -112,7 +122,7 @@ def test_rewards() -> None:
         total += r
         if term or trunc:
             break
-    assert info["outcome"] is Outcome.SUCCESS_LEFT
+    assert (info["outcome"], info["outcome_detail"]) == (Outcome.SUCCESS, "success_left")
     assert math.isclose(total, 1.0 - 0.01 * env.frames)
 
 

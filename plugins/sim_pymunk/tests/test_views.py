@@ -8,8 +8,7 @@ import imageio.v3 as iio
 import modlearn_sim_pymunk.plugin as plugin
 import numpy as np
 import typer
-from modlearn import Outcome
-from modlearn_sim_pymunk import PassingEnv
+from modlearn_sim_pymunk import PassingEnv, PassOutcome
 from modlearn_sim_pymunk.render import BALL, omni_view, record_trial, save_png, top_view
 from modlearn_sim_pymunk.scripted import ScriptedPasser
 from typer.testing import CliRunner
@@ -35,7 +34,7 @@ def test_record_gif_and_mp4(tmp_path: Path) -> None:
     env = PassingEnv(hold_action=False)
     path, outcome = record_trial(env, ScriptedPasser("right").act, tmp_path / "t.gif", opponent_policy="block_left",
                                  every=3)  # fmt: skip
-    assert outcome is Outcome.SUCCESS_RIGHT and path.stat().st_size > 0
+    assert outcome is PassOutcome.SUCCESS_RIGHT and path.stat().st_size > 0
     path, _ = record_trial(env, ScriptedPasser("left").act, tmp_path / "t.mp4", opponent_policy="block_right", every=3)
     assert path.stat().st_size > 0
 

@@ -50,13 +50,25 @@ def _fail(component: Any, promise: str) -> AssertionError:
 # --- environment -----------------------------------------------------------------------------
 
 
+def _outcome(env: Environment, info: Any) -> tuple[Outcome, str | None]:
+    """``info``'s outcome and detail, checked: an :class:`Outcome` and, if given, a ``str``."""
+    try:
+        outcome = Outcome(info["outcome"])
+    except (KeyError, TypeError, ValueError):
+        raise _fail(env, f"info['outcome'] must be a modlearn.Outcome, got {info.get('outcome')!r}") from None
+    detail = info.get("outcome_detail")
+    if detail is not None and not isinstance(detail, str):
+        raise _fail(env, f"info['outcome_detail'] must be a str, got {detail!r}")
+    return outcome, detail
+
+
 def _run_trial(env: Environment, seed: int, actions: list[int], opponent: str | None) -> list[tuple]:
     options = {"opponent_policy": opponent} if opponent else None
     s, info = env.reset(seed=seed, options=options)
-    out = [(s, 0.0, False, False, int(info["outcome"]))]
+    out = [(s, 0.0, False, False, *_outcome(env, info))]
     for a in actions:
         s, r, term, trunc, info = env.step(a)
-        out.append((s, r, term, trunc, int(info["outcome"])))
+        out.append((s, r, term, trunc, *_outcome(env, info)))
         if term or trunc:
             break
     return out
@@ -78,7 +90,7 @@ def check_environment(make: Callable[[], Environment], *, max_steps: int = 5000,
         raise _fail(env, f"reset() state {state!r} is not an int in range(n_states)")
     if not isinstance(info, dict) or "outcome" not in info or "opponent_policy" not in info:
         raise _fail(env, "reset() info must be a dict with 'outcome' and 'opponent_policy'")
-    if Outcome(info["outcome"]) is not Outcome.NONE:
+    if _outcome(env, info)[0] is not Outcome.NONE:
         raise _fail(env, "reset() outcome must be Outcome.NONE")
 
     for policy in env.opponent_policies:
@@ -114,9 +126,11 @@ def check_environment(make: Callable[[], Environment], *, max_steps: int = 5000,
     end = first[-1]
     if not (end[2] or end[3]):
         raise _fail(env, f"a trial of random actions did not end within {max_steps} steps")
-    if end[2] and Outcome(end[4]) in (Outcome.NONE, Outcome.TIMEOUT):
-        raise _fail(env, "a terminated trial must report a terminal outcome")
-    if end[3] and not end[2] and Outcome(end[4]) is not Outcome.TIMEOUT:
+    if any(row[4] is not Outcome.NONE for row in first[:-1]):
+        raise _fail(env, "the outcome must be Outcome.NONE until the trial ends")
+    if end[2] and end[4] not in (Outcome.SUCCESS, Outcome.FAILURE):
+        raise _fail(env, "a terminated trial must report Outcome.SUCCESS or Outcome.FAILURE")
+    if end[3] and not end[2] and end[4] is not Outcome.TIMEOUT:
         raise _fail(env, "a truncated trial must report Outcome.TIMEOUT")
     second = _run_trial(env, seed, actions, env.opponent_policies[0])
     if first != second:

@@ -12,6 +12,7 @@ import gymnasium
 from modlearn_sim_pymunk.config import PassingConfig
 from modlearn_sim_pymunk.env import PassingEnv
 from modlearn_sim_pymunk.opponents import BUILTIN_POLICIES, OpponentPolicy, WorldView
+from modlearn_sim_pymunk.outcomes import PassOutcome
 from modlearn_sim_pymunk.spaces import N_ACTIONS, N_STATES, STATE_SHAPE, decode_action, decode_state, encode_state
 
 GYM_ID = "modlearn/Passing3on1-v0"
@@ -23,6 +24,7 @@ __all__ = [
     "GYM_ID",
     "PassingConfig",
     "PassingEnv",
+    "PassOutcome",
     "OpponentPolicy",
     "WorldView",
     "BUILTIN_POLICIES",

@@ -22,10 +22,11 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces as gym_spaces
-from modlearn import Environment, Outcome
+from modlearn import Environment
 
 from modlearn_sim_pymunk.config import PassingConfig
 from modlearn_sim_pymunk.opponents import BUILTIN_POLICIES, OpponentPolicy, WorldView
+from modlearn_sim_pymunk.outcomes import PassOutcome
 from modlearn_sim_pymunk.spaces import (
     N_ACTIONS,
     N_STATES,
@@ -136,7 +137,7 @@ class PassingEnv(Environment, gym.Env):
         self.time = 0.0
         self.kicks = 0
         self._next_kick = 0.0
-        self.outcome = Outcome.NONE
+        self.outcome = PassOutcome.NONE
         self._done = False
         self._read()
         self.policy.reset(view, self.np_random)
@@ -174,10 +175,10 @@ class PassingEnv(Environment, gym.Env):
         for _ in range(cap):
             reward -= cfg.step_cost
             self._frame(sx, sy, sw)
-            if self.outcome is not Outcome.NONE or self.state != start_state:
+            if self.outcome is not PassOutcome.NONE or self.state != start_state:
                 break
-        terminated = self.outcome not in (Outcome.NONE, Outcome.TIMEOUT)
-        truncated = self.outcome is Outcome.TIMEOUT
+        terminated = self.outcome not in (PassOutcome.NONE, PassOutcome.TIMEOUT)
+        truncated = self.outcome is PassOutcome.TIMEOUT
         if terminated:
             reward += cfg.reward_success if self.outcome.is_success else cfg.reward_failure
         self._done = terminated or truncated
@@ -185,7 +186,8 @@ class PassingEnv(Environment, gym.Env):
 
     def _info(self) -> dict[str, Any]:
         return {
-            "outcome": self.outcome,
+            "outcome": self.outcome.outcome,
+            "outcome_detail": self.outcome.value,
             "opponent_policy": self.policy_name,
             "frames": self.frames,
             "time": self.time,
@@ -219,9 +221,9 @@ class PassingEnv(Environment, gym.Env):
         self.time = view.time = self.frames * dt
         self._read()
         self.outcome = self._judge()
-        self.state = self._compute_state(kick=self.outcome is Outcome.NONE and self.time >= self._next_kick)
-        if self.outcome is Outcome.NONE and self.frames >= cfg.max_frames:
-            self.outcome = Outcome.TIMEOUT
+        self.state = self._compute_state(kick=self.outcome is PassOutcome.NONE and self.time >= self._next_kick)
+        if self.outcome is PassOutcome.NONE and self.frames >= cfg.max_frames:
+            self.outcome = PassOutcome.TIMEOUT
 
     def _read(self) -> None:
         """Copy the bodies' poses into the world view (one read of each per frame)."""
@@ -235,28 +237,28 @@ class PassingEnv(Environment, gym.Env):
         view.opponent[0], view.opponent[1] = o.position
         view.opponent[2] = o.angle
 
-    def _judge(self) -> Outcome:
+    def _judge(self) -> PassOutcome:
         world, view, cfg = self.world, self.view, self.config
         assert world is not None and view is not None
         if world.events.touched_opponent:
-            return Outcome.INTERCEPTED
+            return PassOutcome.INTERCEPTED
         bx, by = view.ball
         rr = cfg.reception_radius
         (lx, ly), (rx, ry) = cfg.teammate_left, cfg.teammate_right
         if view.kicked:  # a pass is a kick: a ball pushed into a zone is not one (section 4.2)
             if world.events.touched_mate == 1 or (bx - lx) ** 2 + (by - ly) ** 2 <= rr * rr:
-                return Outcome.SUCCESS_LEFT
+                return PassOutcome.SUCCESS_LEFT
             if world.events.touched_mate == 2 or (bx - rx) ** 2 + (by - ry) ** 2 <= rr * rr:
-                return Outcome.SUCCESS_RIGHT
+                return PassOutcome.SUCCESS_RIGHT
         if not (0.0 <= bx <= cfg.field_width and 0.0 <= by <= cfg.field_length):
-            return Outcome.OUT_OF_BOUNDS
+            return PassOutcome.OUT_OF_BOUNDS
         if view.kicked:
             if world.events.hit_wall:
-                return Outcome.OUT_OF_BOUNDS
+                return PassOutcome.OUT_OF_BOUNDS
             vx, vy = view.ball_velocity
             if vx * vx + vy * vy < cfg.ball_stop_speed**2:
-                return Outcome.BALL_STOPPED
-        return Outcome.NONE
+                return PassOutcome.BALL_STOPPED
+        return PassOutcome.NONE
 
     def in_kick_region(self, forward: float, left: float) -> bool:
         """Whether a ball centre at ``(forward, left)`` in the passer's frame is kickable."""

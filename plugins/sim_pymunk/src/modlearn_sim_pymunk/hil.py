@@ -21,12 +21,13 @@ import time
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
-from modlearn import ComponentConfig, Outcome
+from modlearn import ComponentConfig
 from modlearn.hardware import BodyVelocity, Observation, Perception
 from pydantic import Field
 
 from modlearn_sim_pymunk.config import PassingConfig
 from modlearn_sim_pymunk.env import _ramp
+from modlearn_sim_pymunk.outcomes import PassOutcome
 from modlearn_sim_pymunk.spaces import N_STATES
 
 
@@ -87,7 +88,7 @@ class SimPerception(Perception):
     def actuate(self, velocity: BodyVelocity, kicks: int, dt: float) -> None:
         """One camera frame with the passer moving at the measured ``velocity`` (robot frame)."""
         env = self.env
-        if env is None or env.world is None or env.outcome is not Outcome.NONE:
+        if env is None or env.world is None or env.outcome is not PassOutcome.NONE:
             return
         self.kicks_received += kicks
         cfg, view, world = env.config, env.view, env.world
@@ -108,10 +109,10 @@ class SimPerception(Perception):
         env.time = view.time = env.frames * cfg.frame_dt
         env._read()
         env.outcome = env._judge()
-        fire = kicks > 0 and env.outcome is Outcome.NONE and env.time >= env._next_kick
+        fire = kicks > 0 and env.outcome is PassOutcome.NONE and env.time >= env._next_kick
         env.state = env._compute_state(kick=fire)
-        if env.outcome is Outcome.NONE and env.frames >= cfg.max_frames:
-            env.outcome = Outcome.TIMEOUT
+        if env.outcome is PassOutcome.NONE and env.frames >= cfg.max_frames:
+            env.outcome = PassOutcome.TIMEOUT
 
     # --- the cycle ---------------------------------------------------------------------------
 
@@ -143,9 +144,9 @@ class SimPerception(Perception):
     def _observe(self) -> Observation:
         env = self.env
         outcome = env.outcome
-        info = {"outcome": outcome, "frames": env.frames, "kicks": env.kicks, "opponent_policy": env.policy_name}
+        info = {"outcome": outcome.outcome, "outcome_detail": outcome.value, "frames": env.frames, "kicks": env.kicks, "opponent_policy": env.policy_name}
         return Observation(state=int(env.state), raw=self._raw(), kick_ready=self._kick_ready(),
-                           done=outcome is not Outcome.NONE, info=info, stamp=time.perf_counter())  # fmt: skip
+                           done=outcome is not PassOutcome.NONE, info=info, stamp=time.perf_counter())  # fmt: skip
 
 
 class SimCameraPerception(SimPerception):

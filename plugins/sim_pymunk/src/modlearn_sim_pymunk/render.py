@@ -14,6 +14,7 @@ from modlearn_sim_pymunk.spaces import GRID, image_point
 
 if TYPE_CHECKING:
     from modlearn_sim_pymunk.env import PassingEnv
+    from modlearn_sim_pymunk.outcomes import PassOutcome
 
 Color = tuple[int, int, int]
 FIELD: Color = (40, 120, 50)
@@ -150,10 +151,10 @@ def save_png(frame: np.ndarray, path: str | Path) -> Path:
 
 
 def record_trial(env: PassingEnv, act: Callable[[PassingEnv], int], path: str | Path, *, seed: int = 0,
-                 opponent_policy: str | None = None, every: int = 1) -> tuple[Path, object]:  # fmt: skip
+                 opponent_policy: str | None = None, every: int = 1) -> tuple[Path, PassOutcome]:  # fmt: skip
     """Play one trial with ``act(env) -> action`` and write it to ``path`` (``.gif`` or
     ``.mp4``; mp4 needs imageio-ffmpeg). Every ``every``-th frame is kept. Returns the path and
-    the trial's outcome."""
+    how the trial ended (a :class:`~modlearn_sim_pymunk.outcomes.PassOutcome`)."""
     import imageio.v2 as imageio
 
     path = Path(path)
@@ -176,4 +177,4 @@ def record_trial(env: PassingEnv, act: Callable[[PassingEnv], int], path: str | 
         imageio.mimsave(path, [np.pad(f, pad) for f in frames], fps=fps, macro_block_size=16)
     else:
         imageio.mimsave(path, frames, duration=1000 / fps, loop=0)
-    return path, info["outcome"]
+    return path, env.outcome

@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from modlearn_sim_pymunk.env import PassingEnv
+from modlearn_sim_pymunk.outcomes import PassOutcome
 from modlearn_sim_pymunk.spaces import encode_action
 
 
@@ -57,9 +58,9 @@ class ScriptedPasser:
 
 
 def run_trials(env: PassingEnv, passer: ScriptedPasser, policy: str, n: int, seed: int = 0,
-               transitions: list | None = None) -> list:  # fmt: skip
-    """Outcomes of ``n`` trials of ``passer`` against ``policy``; appends ``(s, a, s2)`` to
-    ``transitions`` when given."""
+               transitions: list | None = None) -> list[PassOutcome]:  # fmt: skip
+    """How each of ``n`` trials of ``passer`` against ``policy`` ended (:class:`PassOutcome`);
+    appends ``(s, a, s2)`` to ``transitions`` when given."""
     outcomes = []
     for k in range(n):
         s, info = env.reset(seed=seed + k, options={"opponent_policy": policy})
@@ -72,5 +73,5 @@ def run_trials(env: PassingEnv, passer: ScriptedPasser, policy: str, n: int, see
             s = s2
             if term or trunc:
                 break
-        outcomes.append(info["outcome"])
+        outcomes.append(env.outcome)
     return outcomes
