@@ -1,9 +1,10 @@
 """Control-loop timing over python-can's virtual bus: period jitter (p50/p99) and
 observation-to-frame latency at 30 Hz and 100 Hz.
 
-The loop is the deploy loop's (:class:`modlearn.hardware.RobotEnvironment` with the CAN drive,
-generic profile, against the in-process motor-controller emulator, and the HIL simulator as the
-perception), with a fixed action pattern instead of a trained agent. Jitter is
+The loop is the deploy loop's (:class:`modlearn.hardware.Robot` with the CAN drive, generic
+profile, against the in-process motor-controller emulator, and the HIL simulator as the
+perception), with a fixed pattern of the passing task's actions (its action map) instead of a
+trained agent. Jitter is
 ``|period - 1/rate|``; latency is from the observation's stamp (perception read done) to the
 return of the drive's ``bus.send`` of that cycle's wheel command. The last line is JSON.
 
@@ -17,7 +18,7 @@ import json
 import time
 
 from modlearn.deploy import LoopStats, no_gc_pauses, precise_wait
-from modlearn.hardware import RobotEnvironment, TernaryActions
+from modlearn.hardware import Robot
 from modlearn.plugins import get_plugins
 
 
@@ -26,8 +27,10 @@ def measure(rate_hz: float, seconds: float, channel: str) -> dict:
     drive = reg.build({"kind": "can", "interface": "virtual", "channel": channel}, "drive")
     perception = reg.build({"kind": "sim", "opponent_policy": "block_right"}, "perception")
     emulator = drive.make_emulator()
-    robot = RobotEnvironment(drive, perception)
-    actions = TernaryActions()
+    robot = Robot(drive, perception)
+    task = reg.build({"kind": "pymunk_passing"}, "environment")
+    actions = task.action_map()
+    task.close()
     stats = LoopStats(period=1.0 / rate_hz)
     emulator.start()
     try:
@@ -45,7 +48,7 @@ def measure(rate_hz: float, seconds: float, channel: str) -> dict:
             obs = robot.sense(now)
             if obs.done:
                 obs = robot.reset(seed=i)
-            res = robot.act(obs, actions.velocity((i // 15) % 27), now)
+            res = robot.act(obs, actions.velocity((i // 15) % actions.n_actions), now)
             stats.latencies.append(res.frame_sent - obs.stamp)
             stats.cycles += 1
             i += 1

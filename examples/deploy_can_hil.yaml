@@ -10,10 +10,10 @@ rate_hz: 30            # the camera rate (the simulator's frame is 33 ms)
 episodes: 3            # trials of the simulator; null: run until Ctrl-C or duration_s
 duration_s: 60
 seed: 0
-hold_action: true      # as in training: keep an action until the state changes
-hold_max_frames: 10
 auto_kick: true        # request a kick when the ball is in the kick region (the paper's kicker)
-actions: {max_speed: 0.8, max_omega: 2.0}   # must match the simulator the agent learnt in
+# each action's velocity and how long it is held come from the environment the run was trained in
+# (its action map: 0.8 m/s, 2 rad/s, held until the state changes, at most 10 frames);
+# actions: {max_speed: 0.8, max_omega: 2.0} would rescale the velocities
 drive:
   kind: can
   interface: virtual   # python-can's in-process bus; socketcan + vcan0/can0 across processes

@@ -12,10 +12,8 @@ rate_hz: 30
 episodes: 3
 duration_s: 60
 seed: 0
-hold_action: true
-hold_max_frames: 10
 auto_kick: true
-actions: {max_speed: 0.8, max_omega: 2.0}   # must match the simulator the agent learnt in
+# the actions' velocities and holding are the trained environment's (its action map)
 drive:
   kind: mavlink
   connection: udpout:127.0.0.1:14561

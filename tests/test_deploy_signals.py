@@ -104,8 +104,8 @@ def test_a_failing_stop_sequence_is_reported_not_raised(trained_run, tmp_path):
 
     plugins = get_plugins()
     cfg = load_deploy_config(deploy_cfg(tmp_path, episodes=None, duration_s=0.3), plugins.registry)
-    agent, _, _ = load_agent(trained_run, plugins)
-    dep = Deployment(cfg, agent, plugins, emulate=True)
+    agent, actions = load_agent(trained_run, plugins)
+    dep = Deployment(cfg, agent, actions, plugins, emulate=True)
     real = dep.perception.cleanup
 
     def broken():

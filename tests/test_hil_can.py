@@ -35,8 +35,8 @@ def test_trained_agent_kicks_the_ball_over_the_virtual_bus(trained_run, tmp_path
     if profile == "odrive":
         drive = {**cfg.drive.model_dump(mode="json"), "profile": "odrive", "kicker": {"message": "relay", "frame_id": 0x7F0}}
         cfg = cfg.model_copy(update={"drive": type(cfg.drive).model_validate(drive)})
-    agent, _, _ = load_agent(trained_run, plugins)
-    dep = Deployment(cfg, agent, plugins, emulate=True)
+    agent, actions = load_agent(trained_run, plugins)
+    dep = Deployment(cfg, agent, actions, plugins, emulate=True)
     stop = threading.Event()
     kicked_at: list[int] = []
     ball_speed: list[float] = []
@@ -65,8 +65,8 @@ def test_trained_agent_kicks_the_ball_over_the_virtual_bus(trained_run, tmp_path
 def test_fault_stops_the_wheels_and_deactivates(trained_run, tmp_path):
     plugins = get_plugins()
     cfg = load_deploy_config(deploy_cfg(tmp_path, "e2e-fault", episodes=None, duration_s=5), plugins.registry)
-    agent, _, _ = load_agent(trained_run, plugins)
-    dep = Deployment(cfg, agent, plugins, emulate=True)
+    agent, actions = load_agent(trained_run, plugins)
+    dep = Deployment(cfg, agent, actions, plugins, emulate=True)
     seen = []
 
     def on_cycle(stats):
@@ -81,6 +81,22 @@ def test_fault_stops_the_wheels_and_deactivates(trained_run, tmp_path):
     assert summary["drive"]["health"] == "DEAD"
     assert max(abs(t) for t in dep.emulator.motor_targets) == 0.0
     assert dep.drive.lifecycle.value == "unconfigured"
+
+
+def test_the_robot_is_driven_with_the_trained_task_s_action_map(trained_run, tmp_path):
+    from modlearn.hardware import BodyVelocity
+
+    plugins = get_plugins()
+    agent, actions = load_agent(trained_run, plugins)
+    assert actions.velocity(22) == BodyVelocity(0.8, 0.0, 0.0) and actions.hold_max_frames == 10  # the task's
+    as_trained = Deployment(load_deploy_config(deploy_cfg(tmp_path, "e2e-map"), plugins.registry), agent, actions,
+                            plugins)  # fmt: skip
+    assert as_trained.actions == actions
+    slower = load_deploy_config(deploy_cfg(tmp_path, "e2e-map", actions={"max_speed": 0.4}), plugins.registry)
+    dep = Deployment(slower, agent, actions, plugins)
+    assert [dep.actions.velocity(a) for a in (22, 4, 14)] == [BodyVelocity(0.4, 0.0, 0.0), BodyVelocity(-0.4, 0.0, 0.0),
+                                                               BodyVelocity(0.0, 0.0, 2.0)]  # fmt: skip
+    assert dep.actions.hold_max_frames == 10
 
 
 def test_deploy_command(trained_run, tmp_path):

@@ -38,10 +38,10 @@ def deploy_cfg(tmp_path: Path, **extra) -> Path:
 def make_deployment(trained_run: Path, tmp_path: Path, **extra) -> Deployment:
     """A deployment with --emulate; the fake vehicle's port is picked free, retried if taken."""
     plugins = get_plugins()
-    agent, _, _ = load_agent(trained_run, plugins)
+    agent, actions = load_agent(trained_run, plugins)
     for _ in range(5):
         cfg = load_deploy_config(deploy_cfg(tmp_path, **extra), plugins.registry)
-        dep = Deployment(cfg, agent, plugins, emulate=True)
+        dep = Deployment(cfg, agent, actions, plugins, emulate=True)
         try:
             dep.emulator.start()
         except OSError:

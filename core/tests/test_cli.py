@@ -30,7 +30,7 @@ def test_schema_covers_training_and_deploy_configs():
     schema = json.loads(res.stdout)
     props = [schema["$defs"][ref["$ref"].rsplit("/", 1)[1]]["properties"] for ref in schema["anyOf"]]
     assert {"agent", "schedule", "environment"} <= set(props[0])
-    assert {"drive", "perception", "rate_hz", "hold_action", "actions"} <= set(props[1])
+    assert {"drive", "perception", "rate_hz", "actions"} <= set(props[1]) and "hold_action" not in props[1]
 
 
 def test_every_shipped_config_validates(tmp_path):

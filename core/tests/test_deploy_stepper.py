@@ -11,11 +11,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from modlearn.deploy import LoopStats, RobotStepper, StopRun
-from modlearn.hardware import Drive, DriveStatus, Health, Observation, Perception, Robot, SimClock, TernaryActions
+from modlearn.hardware import (
+    ActionMap,
+    BodyVelocity,
+    Drive,
+    DriveStatus,
+    Health,
+    Observation,
+    Perception,
+    Robot,
+    SimClock,
+)
 from modlearn.interfaces import Outcome
 from modlearn.rollout import rollout
 
-ACTIONS = TernaryActions()
+VELOCITIES = tuple(BodyVelocity(0.1 * a, 0.0, -0.05 * a) for a in range(27))  # action a: a distinct velocity
 PERIOD = 0.1  # 10 Hz
 
 
@@ -36,7 +46,7 @@ class ScriptDrive(Drive):
         pass
 
     def command(self, velocity, *, kick: bool = False) -> None:
-        self.actions.append(next(a for a in range(27) if ACTIONS.velocity(a) == velocity))
+        self.actions.append(VELOCITIES.index(velocity))
         self.kicked.append(kick)
         self.kicks += kick
 
@@ -119,9 +129,9 @@ def make(episodes, *, hold_action=True, hold_max_frames=10, duration_s=None, dea
     drive, agent = ScriptDrive(dead_at=dead_at), Agent()
     robot = Robot(drive, ScriptPerception(episodes, clock, read_s), clock=clock)
     stats = LoopStats(period=PERIOD)
-    steps = RobotStepper(robot, ACTIONS, stats, hold_action=hold_action, hold_max_frames=hold_max_frames,
-                         duration_s=duration_s, stop_reason=stop_reason, active=lambda: agent.active,
-                         on_cycle=on_cycle, clock=clock)  # fmt: skip
+    actions = ActionMap(VELOCITIES, hold_max_frames=hold_max_frames if hold_action else 1)  # without hold: each frame
+    steps = RobotStepper(robot, actions, stats, duration_s=duration_s, stop_reason=stop_reason,
+                         active=lambda: agent.active, on_cycle=on_cycle, clock=clock)  # fmt: skip
     return steps, agent, drive, stats, clock
 
 

@@ -1,4 +1,4 @@
-"""SafeDrive, DriveLimits and the velocity limits of modlearn.hardware, on an in-memory drive
+"""SafeDrive, DriveLimits, the velocity limits and action maps of modlearn.hardware, on an in-memory drive
 and simulated time (SimClock): no sleeps, no wall-clock asserts."""
 
 from __future__ import annotations
@@ -10,6 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from modlearn import ComponentConfig
 from modlearn.hardware import (
+    ZERO,
+    ActionMap,
     BodyVelocity,
     DriveLimits,
     Health,
@@ -283,3 +285,43 @@ def test_supervise_zeroes_at_the_watchdog_timeout(drive, clock):
     assert drive.config.watchdog_s < clock() - t0 <= drive.config.watchdog_s + step + 1e-9
     assert drive.sent[-1] == (0.0, 0.0, 0.0)
     assert drive.next_deadline(clock()) == pytest.approx(clock() + drive.config.watchdog_s / 4)
+
+
+# --- action maps -----------------------------------------------------------------------------
+
+#: a ternary map: each of (vx, vy, omega) in {-1, 0, +1} times 0.8 m/s, 0.8 m/s, 2 rad/s
+TERNARY = ActionMap(tuple(BodyVelocity(x * 0.8, y * 0.8, w * 2.0) for x in (-1, 0, 1) for y in (-1, 0, 1)
+                          for w in (-1, 0, 1)), hold_max_frames=10)  # fmt: skip
+
+
+def sign(v: float) -> int:
+    return (v > 0) - (v < 0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(max_speed=st.floats(1e-3, 50.0), max_omega=st.floats(1e-3, 50.0))
+def test_a_rescaled_ternary_map_is_each_sign_times_the_new_maximum_exactly(max_speed, max_omega):
+    scaled = TERNARY.scaled(max_speed, max_omega)
+    assert scaled.hold_max_frames == 10 and scaled.n_actions == 27
+    for old, new in zip(TERNARY.velocities, scaled.velocities, strict=True):
+        assert new == BodyVelocity(sign(old.vx) * max_speed, sign(old.vy) * max_speed, sign(old.omega) * max_omega)
+    only_turns = TERNARY.scaled(max_omega=max_omega)
+    assert [(v.vx, v.vy) for v in only_turns.velocities] == [(v.vx, v.vy) for v in TERNARY.velocities]
+
+
+def test_scaling_to_nothing_or_its_own_maximum_keeps_the_map():
+    assert TERNARY.scaled() is TERNARY and TERNARY.scaled(0.8, 2.0) == TERNARY
+    still = ActionMap((ZERO, BodyVelocity(0.5, -0.25, 0.0)))
+    assert still.scaled(1.0, 3.0).velocities == (ZERO, BodyVelocity(1.0, -0.5, 0.0))  # no turning: omega stays 0
+
+
+def test_an_action_map_refuses_what_cannot_drive():
+    for bad in ((), (BodyVelocity(math.nan, 0.0, 0.0),), (BodyVelocity(0.0, 0.0, math.inf),)):
+        with pytest.raises(ValueError):
+            ActionMap(bad)
+    with pytest.raises(ValueError, match="hold_max_frames"):
+        ActionMap((ZERO,), hold_max_frames=0)
+    for action in (-1, 27):
+        with pytest.raises(ValueError, match=r"not in range\(27\)"):
+            TERNARY.velocity(action)
+    assert TERNARY.velocity(22) == BodyVelocity(0.8, 0.0, 0.0) and TERNARY.velocity(13) == ZERO

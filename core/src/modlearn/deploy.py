@@ -9,14 +9,18 @@ A deploy config names the two components and the loop options::
     drive: {kind: can, interface: virtual, channel: hil0, profile: generic}
     perception: {kind: sim, opponent_policy: block_right}
 
-Each cycle is read -> update -> write (:class:`modlearn.hardware.Robot`): the drive
-and the perception read (a simulating perception is first actuated with the drive's measured
-velocity: hardware-in-the-loop), the agent decides (a new decision when the discrete state
-changes or ``hold_max_frames`` frames passed, as in training with ``hold_action``), and the
-drive writes. The agent's side is training's and evaluation's, :func:`modlearn.rollout.rollout`,
-an episode each: :class:`RobotStepper` presents the robot as the environment it steps (a step is
-a decision, held over cycles). So the frozen agent observes each decision's transition (reward
-0.0: a robot has none) and, as in evaluation, the episode's last one (terminal unless a timeout).
+What an action commands is the trained environment's to say: its
+:class:`~modlearn.hardware.ActionMap` (:meth:`~modlearn.hardware.Drivable.action_map`) gives each
+action's body velocity (``actions: {max_speed, max_omega}`` may rescale them) and how long a
+decision is held. Each cycle is read -> update -> write (:class:`modlearn.hardware.Robot`): the
+drive and the perception read (a simulating perception is first actuated with the drive's
+measured velocity: hardware-in-the-loop), the agent decides (a new decision when the discrete
+state changes or the map's ``hold_max_frames`` frames passed, as the environment's ``step`` holds
+an action), and the drive writes. The agent's side is training's and evaluation's,
+:func:`modlearn.rollout.rollout`, an episode each: :class:`RobotStepper` presents the robot as the
+environment it steps (a step is a decision, held over cycles). So the frozen agent observes each
+decision's transition (reward 0.0: a robot has none) and, as in evaluation, the episode's last one
+(terminal unless a timeout).
 Ctrl-C (SIGINT), SIGTERM, the end of ``duration_s``, a DEAD drive or any exception stop the
 wheels, deactivate and clean up both components (and stop the emulator of ``--emulate``); a
 signal that comes during that stop sequence does not cut it short. The command then exits 130
@@ -43,7 +47,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, create_model
 
 from modlearn.config import _slot_union, read_yaml, validate_model
-from modlearn.hardware import Health, Observation, Robot, TernaryActions
+from modlearn.hardware import ActionMap, Drivable, Health, Observation, Robot
 from modlearn.interfaces import Outcome, StrictModel
 from modlearn.learner import ModularAgent
 from modlearn.plugins import Plugins
@@ -55,10 +59,14 @@ _Strict = StrictModel  # modlearn's one strict config base: unknown keys rejecte
 
 
 class ActionsConfig(_Strict):
-    """The velocities of the 27 actions (must match the simulator the agent was trained in)."""
+    """A rescaling of the trained environment's action velocities (:meth:`ActionMap.scaled`)."""
 
-    max_speed: float = Field(0.8, gt=0, description="|x_d| = |y_d| of actions +-1 [m/s]")
-    max_omega: float = Field(2.0, gt=0, description="|w_d| of actions +-1 [rad/s]")
+    max_speed: float | None = Field(
+        None, gt=0, description="the largest |vx| or |vy| of any action [m/s]; null: the trained environment's"
+    )
+    max_omega: float | None = Field(
+        None, gt=0, description="the largest |omega| of any action [rad/s]; null: the trained environment's"
+    )
 
 
 def deploy_model(registry: Registry) -> type[BaseModel]:
@@ -70,8 +78,6 @@ def deploy_model(registry: Registry) -> type[BaseModel]:
         duration_s=(float | None, Field(None, gt=0, description="stop after this long (null: no limit)")),
         episodes=(int | None, Field(1, ge=1, description="stop after this many episodes (null: no limit)")),
         seed=(int, Field(0, ge=0, description="seed of the first episode")),
-        hold_action=(bool, Field(True, description="keep an action until the state changes (as in training)")),
-        hold_max_frames=(int, Field(10, ge=1, description="with hold_action: decide at least this often")),
         auto_kick=(bool, Field(True, description="kick whenever the perception says the ball is kickable")),
         explore=(bool, Field(
             True,
@@ -93,21 +99,31 @@ def load_deploy_config(path: str | Path, registry: Registry) -> Any:
     return validate_deploy_config(data, registry, source=str(path), root=root)
 
 
-def load_agent(run_dir: Path, plugins: Plugins) -> tuple[ModularAgent, int, int]:
-    """The run's agent from its checkpoint, greedy and not learning; (agent, n_states, n_actions)."""
+def load_agent(run_dir: Path, plugins: Plugins) -> tuple[ModularAgent, ActionMap]:
+    """The run's agent from its checkpoint, not learning, and the action map of the environment it
+    was trained in (a ``ValueError`` if that environment is not :class:`~modlearn.hardware.Drivable`)."""
     from modlearn.training import load_run_config, read_checkpoint
 
     if not (run_dir / "config.yaml").exists():
         raise ValueError(f"{run_dir}: not a run directory (no config.yaml)")
     cfg = load_run_config(run_dir, plugins)
     env = plugins.registry.build(cfg.environment, "environment")
-    n_states, n_actions = int(env.n_states), int(env.n_actions)
-    env.close()
+    try:
+        if not isinstance(env, Drivable):
+            raise ValueError(f"{run_dir}: environment '{cfg.environment.kind}' has no action_map(): its actions do "
+                             "not drive a robot")  # fmt: skip
+        actions = env.action_map()
+        n_states, n_actions = int(env.n_states), int(env.n_actions)
+    finally:
+        env.close()
+    if actions.n_actions != n_actions:
+        raise ValueError(f"environment '{cfg.environment.kind}': its action map has {actions.n_actions} actions, "
+                         f"the environment {n_actions}")  # fmt: skip
     agent = ModularAgent(cfg.agent, plugins.registry, n_states=n_states, n_actions=n_actions, seed=cfg.seed)
     if read_checkpoint(run_dir, agent) == 0:
         raise ValueError(f"{run_dir}: the run has no checkpoint to deploy")
     agent.freeze()
-    return agent, n_states, n_actions
+    return agent, actions
 
 
 def precise_wait(deadline: float) -> None:
@@ -210,9 +226,9 @@ class RobotStepper:
     stats, ``on_cycle``, the DEAD check. A stop raises :class:`StopRun` at once, unobserved.
 
     :meth:`reset` is the perception's reset with the seed (no options: the perception's config
-    names its situation). :meth:`step` finishes the cycle waiting for the action, then holds it
-    until the sensed state differs from the state it was decided in, ``hold_max_frames`` frames
-    passed (each frame without ``hold_action``) or the episode ends (the record goes to
+    names its situation). :meth:`step` finishes the cycle waiting for the action, commands its
+    velocity (``actions``) and holds it until the sensed state differs from the state it was
+    decided in, ``actions.hold_max_frames`` frames passed or the episode ends (the record goes to
     ``stats.episodes``; a TIMEOUT truncates, any other end terminates); the reward is 0.0. The
     cycle that saw an end acts on the next episode's first action. ``running``: the cycles run
     (from the first step; the caller clears it). ``stats.selected``: ``active()`` after each
@@ -223,12 +239,12 @@ class RobotStepper:
     """
 
     def __init__(
-        self, robot: Robot, actions: TernaryActions, stats: LoopStats, *, hold_action: bool, hold_max_frames: int,
-        duration_s: float | None, stop_reason: Callable[[], str | None], active: Callable[[], int],
+        self, robot: Robot, actions: ActionMap, stats: LoopStats, *, duration_s: float | None,
+        stop_reason: Callable[[], str | None], active: Callable[[], int],
         on_cycle: Callable[[LoopStats], None] | None = None, clock: Callable[[], float] = time.perf_counter,
     ) -> None:  # fmt: skip
         self.robot, self.actions, self.stats = robot, actions, stats
-        self.hold_action, self.hold_max_frames, self.duration_s = hold_action, hold_max_frames, duration_s
+        self.duration_s = duration_s
         self.stop_reason, self.active, self.on_cycle, self.clock = stop_reason, active, on_cycle, clock
         sleep = getattr(clock, "sleep", None)
         self._wait = precise_wait if sleep is None else (lambda deadline: sleep(deadline - clock()))
@@ -271,7 +287,7 @@ class RobotStepper:
                 self.episode += 1
                 break
             held += 1
-            if not self.hold_action or obs.state != self._state or held >= self.hold_max_frames:
+            if obs.state != self._state or held >= self.actions.hold_max_frames:
                 break
             self._act(obs, action, now)
         self._pending = (obs, now, True)
@@ -313,9 +329,11 @@ class RobotStepper:
 
 
 class Deployment:
-    """A trained agent, a robot (drive + perception), optionally the drive's emulator."""
+    """A trained agent and its environment's action map (:func:`load_agent`), a robot (drive +
+    perception), optionally the drive's emulator. The map is rescaled by ``cfg.actions``."""
 
-    def __init__(self, cfg: Any, agent: ModularAgent, plugins: Plugins, *, emulate: bool = False) -> None:
+    def __init__(self, cfg: Any, agent: ModularAgent, actions: ActionMap, plugins: Plugins, *,
+                 emulate: bool = False) -> None:  # fmt: skip
         self.cfg = cfg
         self.agent = agent
         reg = plugins.registry
@@ -324,9 +342,9 @@ class Deployment:
         n_states = getattr(self.perception, "n_states", agent.n_states)
         if n_states != agent.n_states:
             raise ValueError(f"perception '{cfg.perception.kind}' has {n_states} states, the agent {agent.n_states}")
-        if agent.n_actions != TernaryActions.n_actions:
-            raise ValueError(f"the agent has {agent.n_actions} actions; deployment drives the 27 ternary velocities")
-        self.actions = TernaryActions(cfg.actions.max_speed, cfg.actions.max_omega)
+        if agent.n_actions != actions.n_actions:
+            raise ValueError(f"the agent has {agent.n_actions} actions, the action map {actions.n_actions}")
+        self.actions = actions.scaled(cfg.actions.max_speed, cfg.actions.max_omega)
         self.robot = Robot(self.drive, self.perception, auto_kick=cfg.auto_kick)
         self.emulator = self.drive.make_emulator() if emulate else None
         self.status = "not started"
@@ -386,10 +404,8 @@ class Deployment:
                 return self._signal_status()
             return "stopped" if stop is not None and stop.is_set() else None
 
-        steps = self._steps = RobotStepper(
-            self.robot, self.actions, stats, hold_action=cfg.hold_action, hold_max_frames=cfg.hold_max_frames,
-            duration_s=duration_s, stop_reason=stop_reason, on_cycle=on_cycle, active=lambda: agent.active,
-        )  # fmt: skip
+        steps = self._steps = RobotStepper(self.robot, self.actions, stats, duration_s=duration_s, stop_reason=stop_reason,
+                                           on_cycle=on_cycle, active=lambda: agent.active)  # fmt: skip
         try:
             if self.emulator is not None:
                 self.emulator.start()

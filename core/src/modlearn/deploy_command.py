@@ -63,8 +63,8 @@ def deploy_command(
         updates = {k: v for k, v in (("rate_hz", rate), ("episodes", episodes)) if v is not None}
         if updates:
             cfg = validate_deploy_config({**cfg.model_dump(mode="json"), **updates}, plugins.registry, source=str(config))
-        agent, _, _ = load_agent(run, plugins)
-        dep = Deployment(cfg, agent, plugins, emulate=emulate)
+        agent, actions = load_agent(run, plugins)
+        dep = Deployment(cfg, agent, actions, plugins, emulate=emulate)
     except ConfigError as exc:
         fail(str(exc))
         return

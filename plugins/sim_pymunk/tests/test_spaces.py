@@ -1,4 +1,4 @@
-"""State and action encodings, the mirror model and the kick cell."""
+"""State and action encodings, the action map, the mirror model and the kick cell."""
 
 from __future__ import annotations
 
@@ -7,10 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from modlearn.hardware import BodyVelocity, Drivable
 from modlearn_sim_pymunk import PassingEnv
 from modlearn_sim_pymunk.spaces import (
     N_STATES,
     STATE_SHAPE,
+    action_velocity,
     angle_bin,
     decode_action,
     decode_state,
@@ -44,6 +46,20 @@ def test_action_encoding() -> None:
     assert all(encode_action(*s) == a for a, s in enumerate(signs))
     assert decode_action(13) == (0, 0, 0) and decode_action(22) == (1, 0, 0)
     assert decode_action(0) == (-1, -1, -1) and decode_action(26) == (1, 1, 1)
+
+
+@pytest.mark.parametrize(("speed", "omega"), [(0.8, 2.0), (0.5, 1.5), (1.1, 0.3)])
+def test_the_action_map_is_the_ternary_velocities_held_as_step_holds(speed: float, omega: float) -> None:
+    env = PassingEnv(passer_max_speed=speed, passer_max_omega=omega)
+    actions = env.action_map()
+    assert isinstance(env, Drivable) and actions.n_actions == env.n_actions == 27 and actions.hold_max_frames == 10
+    for a in range(27):  # a = 9 ix + 3 iy + iw: each sign i - 1 times the speed, as the robot was driven before
+        ix, rest = divmod(a, 9)
+        iy, iw = divmod(rest, 3)
+        want = ((ix - 1) * speed, (iy - 1) * speed, (iw - 1) * omega)
+        assert action_velocity(a, speed, omega) == want and actions.velocity(a) == BodyVelocity(*want)
+    assert PassingEnv(hold_action=False).action_map().hold_max_frames == 1  # a decision every frame
+    assert PassingEnv(hold_max_frames=4).action_map().hold_max_frames == 4
 
 
 def test_mirror_is_monotone_and_saturating() -> None:

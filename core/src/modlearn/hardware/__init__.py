@@ -25,6 +25,10 @@ simulated robot moves as the (emulated) motors turn. Neither component knows the
 composes them. A drive may also offer :meth:`Drive.make_emulator` (a device emulator for dry runs,
 started by ``modlearn deploy --emulate``).
 
+The task the agent was trained in says what its actions command: an environment that is
+:class:`Drivable` gives an :class:`ActionMap` (each action's body velocity and how long a decision
+is held), which the deploy loop drives with; the core knows no task's action encoding.
+
 :class:`SafeDrive` is a :class:`Drive` base class with the transport-independent safety
 behaviour (command validation, latched e-stop and DEAD, counters and error log, health, speed
 clamp and acceleration slew limits from :class:`DriveLimits`, host watchdog timing, the e-stop
@@ -39,7 +43,8 @@ no state of the limits can hold a non-finite value.
 The package: :mod:`modlearn.hardware.contracts` (the contracts and the value types),
 :mod:`modlearn.hardware.safety` (the limits, :class:`SimClock`, :class:`SafeDrive`) and
 :mod:`modlearn.hardware.robot` (the robot loop :class:`Robot`, formerly ``RobotEnvironment``, and
-:class:`TernaryActions`); every name is importable from ``modlearn.hardware``.
+:class:`ActionMap`: how a trained task's actions drive the robot, which a :class:`Drivable`
+environment gives); every name is importable from ``modlearn.hardware``.
 """
 
 from modlearn.hardware.contracts import (
@@ -58,7 +63,7 @@ from modlearn.hardware.contracts import (
     Odometry,
     Perception,
 )
-from modlearn.hardware.robot import CycleResult, Robot, RobotEnvironment, TernaryActions
+from modlearn.hardware.robot import ActionMap, CycleResult, Drivable, Robot, RobotEnvironment
 from modlearn.hardware.safety import (
     DriveLimits,
     SafeDrive,
@@ -93,7 +98,8 @@ __all__ = [
     "Perception",
     "Actuated",
     "Emulator",
-    "TernaryActions",
+    "ActionMap",
+    "Drivable",
     "CycleResult",
     "Robot",
     "RobotEnvironment",

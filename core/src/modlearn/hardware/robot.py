@@ -1,13 +1,14 @@
 """The robot loop: a :class:`Drive` and a :class:`Perception` as one robot the trained agent acts
-on (:class:`Robot`), and the paper's 27 ternary actions (:class:`TernaryActions`). See
-:mod:`modlearn.hardware`."""
+on (:class:`Robot`), and how a task's actions drive it (:class:`ActionMap`, which a
+:class:`Drivable` environment gives). See :mod:`modlearn.hardware`."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, Protocol, runtime_checkable
 
 from modlearn.hardware.contracts import (
     ZERO,
@@ -23,21 +24,59 @@ from modlearn.hardware.contracts import (
 
 
 @dataclass(frozen=True)
-class TernaryActions:
-    """The paper's action space (section 4, Fig. 4(b)): each of (x_d, y_d, w_d) in
-    {-1, 0, +1} times the maximum, ``a = 9 * ix + 3 * iy + iw`` with ``i = sign + 1``
-    (27 actions; 13 stops)."""
+class ActionMap:
+    """How a task's discrete actions drive a robot: action ``a`` commands the body velocity
+    ``velocities[a]`` (robot frame), held as the task's ``step`` holds it: until the sensed state
+    changes, at most ``hold_max_frames`` camera frames (1: a decision every frame).
 
-    max_speed: float = 0.8
-    max_omega: float = 2.0
-    n_actions: ClassVar[int] = 27
+    Raises ``ValueError`` on no actions, a non-finite velocity or ``hold_max_frames < 1``.
+    """
+
+    velocities: tuple[BodyVelocity, ...]
+    hold_max_frames: int = 1
+
+    def __post_init__(self) -> None:
+        if not self.velocities:
+            raise ValueError("an action map needs at least one action")
+        if not all(isinstance(v, BodyVelocity) and v.is_finite() for v in self.velocities):
+            raise ValueError("every action's velocity must be a finite BodyVelocity")
+        if int(self.hold_max_frames) < 1:
+            raise ValueError(f"hold_max_frames must be >= 1, got {self.hold_max_frames}")
+
+    @property
+    def n_actions(self) -> int:
+        return len(self.velocities)
 
     def velocity(self, action: int) -> BodyVelocity:
-        if not 0 <= int(action) < 27:
-            raise ValueError(f"action {action} not in range(27)")
-        ix, rest = divmod(int(action), 9)
-        iy, iw = divmod(rest, 3)
-        return BodyVelocity((ix - 1) * self.max_speed, (iy - 1) * self.max_speed, (iw - 1) * self.max_omega)
+        if not 0 <= int(action) < len(self.velocities):
+            raise ValueError(f"action {action} not in range({len(self.velocities)})")
+        return self.velocities[int(action)]
+
+    def scaled(self, max_speed: float | None = None, max_omega: float | None = None) -> ActionMap:
+        """The same actions with ``vx`` and ``vy`` scaled so that the largest of them is
+        ``max_speed`` in magnitude, and ``omega`` so that the largest is ``max_omega`` (None, or no
+        action that moves that way: unchanged). Each part is ``v / largest * max``, so the
+        velocities ``sign * speed`` of a ternary map become ``sign * max`` exactly."""
+        top_v = max(max(abs(v.vx), abs(v.vy)) for v in self.velocities)
+        top_w = max(abs(v.omega) for v in self.velocities)
+        sv = None if max_speed is None or top_v == 0.0 else (top_v, float(max_speed))
+        sw = None if max_omega is None or top_w == 0.0 else (top_w, float(max_omega))
+        if sv is None and sw is None:
+            return self
+
+        def part(value: float, scale: tuple[float, float] | None) -> float:
+            return value if scale is None else value / scale[0] * scale[1]
+
+        velocities = tuple(BodyVelocity(part(v.vx, sv), part(v.vy, sv), part(v.omega, sw)) for v in self.velocities)
+        return dataclasses.replace(self, velocities=velocities)
+
+
+@runtime_checkable
+class Drivable(Protocol):
+    """An environment whose actions are a robot's body velocities, so that a run trained in it can
+    drive a robot (``modlearn deploy``): :meth:`action_map` says how."""
+
+    def action_map(self) -> ActionMap: ...
 
 
 @dataclass
@@ -57,7 +96,7 @@ class Robot:
 
     :meth:`cycle` is one read -> update -> write: if the perception is :class:`Actuated`
     (hardware-in-the-loop) it first gets the drive's measured velocity and executed kicks;
-    then both read, the caller's ``velocity`` (the agent's action, see :class:`TernaryActions`)
+    then both read, the caller's ``velocity`` (the agent's action, see :class:`ActionMap`)
     goes to the drive, with a kick when the observation says the ball is kickable
     (``auto_kick``), and the drive writes. A drive that is DEAD or e-stopped gets zero velocity.
     ``clock`` (default ``time.perf_counter``, the clock of :attr:`Observation.stamp`) gives

@@ -13,7 +13,15 @@ from modlearn_sim_pymunk.config import PassingConfig
 from modlearn_sim_pymunk.env import PassingEnv
 from modlearn_sim_pymunk.opponents import BUILTIN_POLICIES, OpponentPolicy, WorldView
 from modlearn_sim_pymunk.outcomes import PassOutcome
-from modlearn_sim_pymunk.spaces import N_ACTIONS, N_STATES, STATE_SHAPE, decode_action, decode_state, encode_state
+from modlearn_sim_pymunk.spaces import (
+    N_ACTIONS,
+    N_STATES,
+    STATE_SHAPE,
+    action_velocity,
+    decode_action,
+    decode_state,
+    encode_state,
+)
 
 GYM_ID = "modlearn/Passing3on1-v0"
 
@@ -34,4 +42,5 @@ __all__ = [
     "encode_state",
     "decode_state",
     "decode_action",
+    "action_velocity",
 ]

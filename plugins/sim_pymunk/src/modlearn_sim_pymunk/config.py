@@ -69,6 +69,11 @@ class PassingConfig(ComponentConfig):
     hold_action: bool = Field(True, description="repeat an action over frames until the discrete state changes")
     hold_max_frames: int = Field(10, ge=1, description="cap on frames per held step")
 
+    @property
+    def step_frames(self) -> int:
+        """The most camera frames one step covers: ``hold_max_frames`` with ``hold_action``, else 1."""
+        return self.hold_max_frames if self.hold_action else 1
+
     # --- omni-directional camera
     mirror_d0: float = Field(1.6, gt=0, description="r = d / (d + d0): image radius (1 = rim) of ground distance d")
     angle_bin_start: float = Field(

@@ -23,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces as gym_spaces
 from modlearn import Environment
+from modlearn.hardware import ActionMap, BodyVelocity
 
 from modlearn_sim_pymunk.config import PassingConfig
 from modlearn_sim_pymunk.opponents import BUILTIN_POLICIES, OpponentPolicy, WorldView
@@ -32,6 +33,7 @@ from modlearn_sim_pymunk.spaces import (
     N_STATES,
     STATE_SHAPE,
     StateComponents,
+    action_velocity,
     decode_action,
     decode_state,
     encode_state,
@@ -67,7 +69,9 @@ class PassingEnv(Environment, gym.Env):
     """The paper's 3-on-1 passing task (section 4, Figs. 3-5) in pymunk.
 
     Observation: the discrete state index (``Discrete(61952)``, see :mod:`modlearn_sim_pymunk.spaces`).
-    Action: ``Discrete(27)``, ``a = 9 * ix + 3 * iy + iw`` for (x_d, y_d, w_d).
+    Action: ``Discrete(27)``, ``a = 9 * ix + 3 * iy + iw`` for (x_d, y_d, w_d), each in {-1, 0, +1}
+    times ``passer_max_speed`` / ``passer_max_omega``; :meth:`action_map` gives the same velocities
+    and holding to the deploy loop (a :class:`modlearn.hardware.Drivable`).
 
     It is both a ``modlearn.Environment`` (built by the core as ``PassingEnv(config)``) and a
     ``gymnasium.Env`` (``gymnasium.make("modlearn_sim_pymunk:modlearn/Passing3on1-v0", **fields)``;
@@ -102,7 +106,8 @@ class PassingEnv(Environment, gym.Env):
         self.opponent_policies: tuple[str, ...] = tuple(self._factories)
         if config.opponent_policy not in self._factories:
             raise ValueError(f"opponent_policy {config.opponent_policy!r} not in {self.opponent_policies}")
-        self._signs = [decode_action(a) for a in range(N_ACTIONS)]
+        speeds = config.passer_max_speed, config.passer_max_omega
+        self._velocities = [action_velocity(a, *speeds) for a in range(N_ACTIONS)]  # each action's (x_d, y_d, w_d)
         self.world: World | None = None
         self.view: WorldView | None = None
         self.policy_name = config.opponent_policy
@@ -167,14 +172,13 @@ class PassingEnv(Environment, gym.Env):
         changes, the trial ends or ``hold_max_frames`` frames have passed."""
         if self._done:
             raise RuntimeError("step() called before reset() or after the trial ended")
-        sx, sy, sw = self._signs[int(action)]
+        vx, vy, w = self._velocities[int(action)]
         cfg = self.config
-        cap = cfg.hold_max_frames if cfg.hold_action else 1
         start_state = self.state
         reward = 0.0
-        for _ in range(cap):
+        for _ in range(cfg.step_frames):
             reward -= cfg.step_cost
-            self._frame(sx, sy, sw)
+            self._frame(vx, vy, w)
             if self.outcome is not PassOutcome.NONE or self.state != start_state:
                 break
         terminated = self.outcome not in (PassOutcome.NONE, PassOutcome.TIMEOUT)
@@ -196,16 +200,15 @@ class PassingEnv(Environment, gym.Env):
 
     # --- one camera frame --------------------------------------------------------------------
 
-    def _frame(self, sx: int, sy: int, sw: int) -> None:
+    def _frame(self, tx: float, ty: float, tw: float) -> None:
+        """One camera frame with the passer commanded ``(tx, ty, tw)`` (robot frame, an action's velocity)."""
         cfg, view, world = self.config, self.view, self.world
         assert view is not None and world is not None
         dt = cfg.frame_dt
         # passer: robot-frame command -> world frame, then the acceleration limit
         th = view.passer[2]
         c, s = math.cos(th), math.sin(th)
-        tx, ty = sx * cfg.passer_max_speed, sy * cfg.passer_max_speed
-        _ramp(self._pv, c * tx - s * ty, s * tx + c * ty, sw * cfg.passer_max_omega,
-              cfg.passer_accel * dt, cfg.passer_angular_accel * dt)  # fmt: skip
+        _ramp(self._pv, c * tx - s * ty, s * tx + c * ty, tw, cfg.passer_accel * dt, cfg.passer_angular_accel * dt)
         world.passer.drive(*self._pv)
         # opponent: its policy's world-frame command, clipped, then the acceleration limit
         vx, vy, w = self.policy.command(view)
@@ -301,6 +304,12 @@ class PassingEnv(Environment, gym.Env):
         tl = int(((math.atan2(ly - py, lx - px) - ab) % _TWO_PI) // _BIN) & 7
         tr = int(((math.atan2(ry - py, rx - px) - ab) % _TWO_PI) // _BIN) & 7
         return (((col * 11 + row) * 8 + opp) * 8 + tl) * 8 + tr
+
+    def action_map(self) -> ActionMap:
+        """How the actions drive a robot (:class:`modlearn.hardware.Drivable`; ``modlearn deploy``
+        drives with it): action ``a``'s velocity is :func:`~modlearn_sim_pymunk.spaces.action_velocity`
+        at ``passer_max_speed`` and ``passer_max_omega``, held as :meth:`step` holds it (``step_frames``)."""
+        return ActionMap(tuple(BodyVelocity(*v) for v in self._velocities), hold_max_frames=self.config.step_frames)
 
     def state_components(self) -> StateComponents:
         """The current state split into ``(col, row, opp, left, right)``."""

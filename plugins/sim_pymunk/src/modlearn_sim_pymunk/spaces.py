@@ -74,6 +74,13 @@ def decode_action(action: int) -> tuple[int, int, int]:
     return ix - 1, iy - 1, iw - 1
 
 
+def action_velocity(action: int, max_speed: float, max_omega: float) -> tuple[float, float, float]:
+    """``(x_d, y_d, w_d)`` of an action index at these speeds: its signs times ``max_speed``
+    [m/s] (``x_d``, ``y_d``) and ``max_omega`` [rad/s] (``w_d``)."""
+    sx, sy, sw = decode_action(action)
+    return sx * max_speed, sy * max_speed, sw * max_omega
+
+
 def encode_action(x_d: int, y_d: int, w_d: int) -> int:
     """Action index of the signs ``(x_d, y_d, w_d)``, each in {-1, 0, 1}."""
     return 9 * (x_d + 1) + 3 * (y_d + 1) + (w_d + 1)
