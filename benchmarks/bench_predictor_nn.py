@@ -20,6 +20,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from eval_predictor_nn import A, S, record  # noqa: E402
 from modlearn_predictor_nn import NeuralPredictor  # noqa: E402
+from modlearn_sim_pymunk import STATE_SHAPE  # noqa: E402
 
 N_MODULES = 8
 
@@ -31,7 +32,7 @@ def main() -> None:
     n_train = sum(len(t[0]) for t in train)
 
     # training: one update() (a training round) per trial, as at each trial end
-    mod = NeuralPredictor(n_states=S, n_actions=A, seed=0)
+    mod = NeuralPredictor(n_states=S, n_actions=A, seed=0, state_shape=STATE_SHAPE)
     c0 = time.process_time()
     for tr in train:
         mod.update(*tr)
@@ -40,7 +41,7 @@ def main() -> None:
     # the 8 modules: each trained on a different share of the experience
     modules = [mod]
     for k in range(1, N_MODULES):
-        m = NeuralPredictor(n_states=S, n_actions=A, seed=k)
+        m = NeuralPredictor(n_states=S, n_actions=A, seed=k, state_shape=STATE_SHAPE)
         for tr in train[k::N_MODULES]:
             m._append(*tr)
         m.train(steps=30)

@@ -27,7 +27,7 @@ import numpy as np
 from modlearn import get_registry
 from modlearn_predictor_counts import CountsPredictor
 from modlearn_predictor_nn import NeuralPredictor
-from modlearn_sim_pymunk import PassingEnv
+from modlearn_sim_pymunk import STATE_SHAPE, PassingEnv
 
 S, A = 61_952, 27
 BINS = np.array([0.0, 0.01, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9, 1.0 + 1e-9])
@@ -85,7 +85,7 @@ def reliability(p: np.ndarray, hit: np.ndarray) -> dict:
 
 def evaluate(train, test, nn_cfg: dict) -> dict:
     counts = CountsPredictor(n_states=S, n_actions=A, seed=0)
-    nn = NeuralPredictor(NeuralPredictor.Config(**nn_cfg), n_states=S, n_actions=A, seed=0)
+    nn = NeuralPredictor(NeuralPredictor.Config(**nn_cfg), n_states=S, n_actions=A, seed=0, state_shape=STATE_SHAPE)
     t0 = time.perf_counter()
     for tr in train:
         counts.update(*tr)

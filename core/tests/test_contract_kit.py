@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 from modlearn import Outcome
+from modlearn.hardware import ZERO, ActionMap
 from modlearn.gates import FitGate, OracleGate, PaperGate
 from modlearn.testing import check_environment, check_gate, check_planner, check_predictor, gate_input
 from toys import ToyEnv, ToyPlanner, ToyPredictor
@@ -41,6 +42,20 @@ def test_kit_catches_an_environment_that_reports_an_end_while_running():
 
     with pytest.raises(AssertionError, match="Outcome.NONE until the trial ends"):
         check_environment(lambda: Early(ToyEnv.Config(length=40, max_steps=30)))
+
+
+def test_kit_catches_a_state_shape_or_action_map_that_does_not_fit():
+    class Misshapen(ToyEnv):
+        state_shape = (2, 2)  # the toy has 5 states
+
+    class Misdriven(ToyEnv):
+        def action_map(self):
+            return ActionMap((ZERO,) * 3)  # the toy has 2 actions
+
+    with pytest.raises(AssertionError, match="state_shape"):
+        check_environment(Misshapen)
+    with pytest.raises(AssertionError, match="one velocity per action"):
+        check_environment(Misdriven)
 
 
 def test_kit_passes_an_environment_that_names_its_ends():

@@ -40,6 +40,18 @@ def _toy_cfg(registry, **agent):
     return validate_config(data, registry)
 
 
+def test_each_predictor_is_built_with_the_environment_s_state_shape(toy_registry, monkeypatch):
+    seen = []
+    build = toy_registry.build
+    monkeypatch.setattr(toy_registry, "build", lambda c, slot, **ctx: seen.append((slot, ctx)) or build(c, slot, **ctx))
+    cfg = _toy_cfg(toy_registry)
+    ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0, state_shape=(2, 3)).add_module()
+    ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)  # no shape given: one component
+    assert [ctx["state_shape"] for slot, ctx in seen if slot == "predictor"] == [(2, 3), (2, 3), (6,)]
+    assert not any("state_shape" in ctx for slot, ctx in seen if slot != "predictor")  # planners, gates: as before
+    assert ToyEnv().state_shape == (5,)  # the contract's default, which training passes on
+
+
 def test_trial_assignment_gives_the_whole_trial_to_the_final_module(toy_registry):
     cfg = _toy_cfg(toy_registry, assign_experience="trial", gate={"kind": "bayes", "min_trials": 0})
     agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)

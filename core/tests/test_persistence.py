@@ -113,8 +113,8 @@ NN_SMALL = dict(embed_dim=2, hidden=8, layers=1, min_steps=2, max_steps=3, batch
 def test_nn_predictor_round_trips_exactly_at_full_size(tmp_path, data, seed, plan_rows):
     pool, acts, batches = data
     rng = np.random.default_rng(seed)
-    cfg = NeuralPredictor.Config(**NN_SMALL, plan_rows=plan_rows)  # the simulator's (11, 11, 8, 8, 8) = 61952 states
-    p = NeuralPredictor(cfg, n_states=S, n_actions=A, seed=seed % 1000)
+    cfg = NeuralPredictor.Config(**NN_SMALL, plan_rows=plan_rows)
+    p = NeuralPredictor(cfg, n_states=S, n_actions=A, seed=seed % 1000, state_shape=(11, 11, 8, 8, 8))  # the sim's
     for b in batches[:-1] or batches:
         p.update(*b)
     p.save(tmp_path / "m.nn")

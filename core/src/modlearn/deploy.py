@@ -113,13 +113,14 @@ def load_agent(run_dir: Path, plugins: Plugins) -> tuple[ModularAgent, ActionMap
             raise ValueError(f"{run_dir}: environment '{cfg.environment.kind}' has no action_map(): its actions do "
                              "not drive a robot")  # fmt: skip
         actions = env.action_map()
-        n_states, n_actions = int(env.n_states), int(env.n_actions)
+        n_states, n_actions, state_shape = int(env.n_states), int(env.n_actions), env.state_shape
     finally:
         env.close()
     if actions.n_actions != n_actions:
         raise ValueError(f"environment '{cfg.environment.kind}': its action map has {actions.n_actions} actions, "
                          f"the environment {n_actions}")  # fmt: skip
-    agent = ModularAgent(cfg.agent, plugins.registry, n_states=n_states, n_actions=n_actions, seed=cfg.seed)
+    agent = ModularAgent(cfg.agent, plugins.registry, n_states=n_states, n_actions=n_actions, seed=cfg.seed,
+                         state_shape=state_shape)  # fmt: skip
     if read_checkpoint(run_dir, agent) == 0:
         raise ValueError(f"{run_dir}: the run has no checkpoint to deploy")
     agent.freeze()

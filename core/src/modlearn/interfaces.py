@@ -104,12 +104,19 @@ class Environment(Component, ABC):
 
     The learning schedule chooses the other agent's policy for the next trial through
     ``reset(options={"opponent_policy": name})``; names are listed in ``opponent_policies``.
+    :attr:`state_shape` says how a state index is made of components (the predictors get it).
     """
 
     slot: ClassVar[str] = "environment"
     n_states: int
     n_actions: int
     opponent_policies: tuple[str, ...] = ()
+
+    @property
+    def state_shape(self) -> tuple[int, ...]:
+        """The sizes of the state's components, whose C-order ravel is the state index (their
+        product is ``n_states``). Default ``(n_states,)``: one component."""
+        return (int(self.n_states),)
 
     @abstractmethod
     def reset(
@@ -224,7 +231,8 @@ def transition_batch(
 class Predictor(Component, ABC):
     """A forward model learned from experience (paper section 3.1).
 
-    Context keywords at construction: ``n_states: int``, ``n_actions: int``, ``seed: int``.
+    Context keywords at construction: ``n_states: int``, ``n_actions: int``, ``seed: int``,
+    ``state_shape: tuple[int, ...]`` (the environment's :attr:`Environment.state_shape`).
 
     All methods are batched over 1-D integer arrays of equal length.
     """

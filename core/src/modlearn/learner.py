@@ -87,10 +87,12 @@ class ModularAgent:
     ``cfg`` is the validated ``agent`` section of an experiment config.
     """
 
-    def __init__(self, cfg: AgentConfig, registry: Registry, *, n_states: int, n_actions: int, seed: int) -> None:
+    def __init__(self, cfg: AgentConfig, registry: Registry, *, n_states: int, n_actions: int, seed: int,
+                 state_shape: tuple[int, ...] | None = None) -> None:  # fmt: skip
         self.cfg = cfg
         self.registry = registry
         self.n_states, self.n_actions, self.seed = n_states, n_actions, seed
+        self.state_shape = (int(n_states),) if state_shape is None else tuple(int(n) for n in state_shape)
         if cfg.opening.action is not None and not cfg.opening.action < n_actions:
             raise ValueError(f"agent.opening.action: {cfg.opening.action} is not an action of this environment "
                              f"(range({n_actions}))")  # fmt: skip
@@ -112,7 +114,8 @@ class ModularAgent:
 
     def _build_module(self, index: int) -> Module:
         ctx = {"n_states": self.n_states, "n_actions": self.n_actions}
-        predictor = self.registry.build(self.cfg.predictor, "predictor", seed=derive_seed(self.seed, index, 1), **ctx)
+        predictor = self.registry.build(self.cfg.predictor, "predictor", seed=derive_seed(self.seed, index, 1),
+                                        state_shape=self.state_shape, **ctx)  # fmt: skip
         planner = self.registry.build(self.cfg.planner, "planner", seed=derive_seed(self.seed, index, 2), **ctx)
         return Module(predictor, planner)
 

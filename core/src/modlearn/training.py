@@ -173,7 +173,8 @@ def new_run_dir(cfg: Any) -> Path:
 def build(cfg: Any, plugins: Plugins) -> tuple[Environment, ModularAgent, Schedule]:
     reg = plugins.registry
     env = reg.build(cfg.environment, "environment")
-    agent = ModularAgent(cfg.agent, reg, n_states=env.n_states, n_actions=env.n_actions, seed=cfg.seed)
+    agent = ModularAgent(cfg.agent, reg, n_states=env.n_states, n_actions=env.n_actions, seed=cfg.seed,
+                         state_shape=env.state_shape)  # fmt: skip
     schedule = Schedule(cfg.schedule, tuple(env.opponent_policies), cfg.seed)
     return env, agent, schedule
 

@@ -14,8 +14,10 @@ import numpy as np
 
 from modlearn.hardware import (
     ZERO,
+    ActionMap,
     Actuated,
     BodyVelocity,
+    Drivable,
     Drive,
     DriveLimits,
     DriveStatus,
@@ -84,6 +86,14 @@ def check_environment(make: Callable[[], Environment], *, max_steps: int = 5000,
             raise _fail(env, f"'{name}' must be a positive int")
     if not env.opponent_policies:
         raise _fail(env, "'opponent_policies' must name at least one policy")
+    shape = env.state_shape
+    if (not isinstance(shape, tuple) or not shape or not all(isinstance(n, int) and n >= 1 for n in shape)
+            or math.prod(shape) != env.n_states):  # fmt: skip
+        raise _fail(env, f"'state_shape' must be a tuple of positive ints whose product is n_states, got {shape!r}")
+    if isinstance(env, Drivable):
+        actions = env.action_map()
+        if not isinstance(actions, ActionMap) or actions.n_actions != env.n_actions:
+            raise _fail(env, "action_map() must be a modlearn.hardware.ActionMap with one velocity per action")
 
     state, info = env.reset(seed=seed)
     if not isinstance(state, int | np.integer) or not 0 <= int(state) < env.n_states:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from modlearn import ComponentConfig, PlanningModel, Predictor, Score, Transition, transition_batch
@@ -137,7 +137,8 @@ class CountsPredictor(Predictor):
             None, gt=0, le=1, description="prob() of any s' for a never-seen (s, a); default 1/n_states"
         )
 
-    def __init__(self, config: Config | None = None, *, n_states: int, n_actions: int, seed: int = 0) -> None:
+    def __init__(self, config: Config | None = None, *, n_states: int, n_actions: int, seed: int = 0,
+                 **context: Any) -> None:  # fmt: skip
         super().__init__(config)
         cfg = self.config
         if n_states < 1 or n_actions < 1:

@@ -1,7 +1,7 @@
 """Predictor ``nn``: a factored neural forward model with exact counts as evidence.
 
-The state index is the ravel of components (``state_shape``, e.g. the simulator's
-(col 11, row 11, opp 8, left 8, right 8)). The network embeds each component of s and the action
+The state index is the ravel of components (``state_shape``: the environment's, given at
+construction, e.g. the pymunk task's (col 11, row 11, opp 8, left 8, right 8)). The network embeds each component of s and the action
 a, and predicts the successor as a product of categorical factors over groups of components
 (default for the simulator: the ball image cell (col, row) jointly, then opp, left, right), a
 terminal probability and the expected reward of continuing and of ending::
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from modlearn import ComponentConfig, PlanningModel, Predictor, transition_batch
@@ -46,8 +46,10 @@ _TINY = 1e-300
 
 
 class NeuralPredictorConfig(ComponentConfig):
-    state_shape: tuple[int, ...] = Field(
-        SIM_STATE_SHAPE, description="sizes of the state components; their product must be n_states"
+    state_shape: tuple[int, ...] | None = Field(
+        None,
+        description="sizes of the state components, their product n_states; None: the environment's "
+        "(Environment.state_shape)",
     )
     factor_groups: tuple[tuple[int, ...], ...] | None = Field(
         None,
@@ -92,13 +94,13 @@ class NeuralPredictorConfig(ComponentConfig):
     @field_validator("state_shape")
     @classmethod
     def _positive(cls, v):
-        if not v or any(int(n) < 1 for n in v):
+        if v is not None and (not v or any(int(n) < 1 for n in v)):
             raise ValueError("state_shape must be a non-empty tuple of positive sizes")
         return v
 
 
-def resolve_groups(cfg: NeuralPredictorConfig) -> tuple[tuple[int, ...], ...]:
-    shape = tuple(cfg.state_shape)
+def resolve_groups(cfg: NeuralPredictorConfig, shape: tuple[int, ...]) -> tuple[tuple[int, ...], ...]:
+    """The successor factors of ``cfg`` for states of ``shape``."""
     if cfg.factor_groups is None:
         return SIM_FACTOR_GROUPS if shape == SIM_STATE_SHAPE else tuple((i,) for i in range(len(shape)))
     groups = tuple(tuple(int(i) for i in g) for g in cfg.factor_groups)
@@ -109,16 +111,22 @@ def resolve_groups(cfg: NeuralPredictorConfig) -> tuple[tuple[int, ...], ...]:
 
 
 class NeuralPredictor(Predictor):
-    """Predictor ``nn``: factored neural forward model, exact counts as evidence (see module doc)."""
+    """Predictor ``nn``: factored neural forward model, exact counts as evidence (see module doc).
+
+    The state's components are ``config.state_shape`` if set, else the context's ``state_shape``
+    (the environment's, which the learner passes), else ``(n_states,)``."""
 
     kind = "nn"
     Config = NeuralPredictorConfig
 
     def __init__(self, config: NeuralPredictorConfig | None = None, *, n_states: int, n_actions: int,
-                 seed: int = 0) -> None:  # fmt: skip
+                 seed: int = 0, state_shape: tuple[int, ...] | None = None, **context: Any) -> None:  # fmt: skip
         super().__init__(config)
         cfg = self.config
-        shape = tuple(int(n) for n in cfg.state_shape)
+        given = cfg.state_shape if cfg.state_shape is not None else state_shape
+        shape = (int(n_states),) if given is None else tuple(int(n) for n in given)
+        if not shape or min(shape) < 1:
+            raise ValueError(f"NeuralPredictor: state_shape {shape} must be positive sizes")
         if math.prod(shape) != int(n_states):
             raise ValueError(
                 f"NeuralPredictor: state_shape {shape} has {math.prod(shape)} states, the task has {n_states}"
@@ -127,7 +135,7 @@ class NeuralPredictor(Predictor):
             raise ValueError(f"NeuralPredictor: n_actions must be >= 1, got {n_actions}")
         self.n_states, self.n_actions, self.seed = int(n_states), int(n_actions), int(seed)
         self.shape = shape
-        self.groups = resolve_groups(cfg)
+        self.groups = resolve_groups(cfg, shape)
         self.group_sizes = [math.prod(shape[i] for i in g) for g in self.groups]
         comps = np.stack(np.unravel_index(np.arange(self.n_states), shape), axis=1).astype(np.int64)
         self._comps = comps  # (S, D) state -> components
@@ -446,6 +454,7 @@ class NeuralPredictor(Predictor):
             "n_states": self.n_states,
             "n_actions": self.n_actions,
             "seed": self.seed,
+            "state_shape": list(self.shape),
             "config": self.config.model_dump(mode="json", exclude={"kind"}),
             "n_transitions": self._n,
             "updates": self._updates,
@@ -471,7 +480,9 @@ class NeuralPredictor(Predictor):
             raise bad(f"arrays {sorted(arrays)} are not {sorted(names)}")
         try:
             config = cls.Config.model_validate(meta["config"])
-            pred = cls(config, n_states=int(meta["n_states"]), n_actions=int(meta["n_actions"]), seed=int(meta["seed"]))
+            shape = meta.get("state_shape")  # absent before the environment gave it: then in the config
+            pred = cls(config, n_states=int(meta["n_states"]), n_actions=int(meta["n_actions"]), seed=int(meta["seed"]),
+                       state_shape=None if shape is None else tuple(int(n) for n in shape))  # fmt: skip
         except Exception as exc:  # noqa: BLE001 -- hyper-parameters that do not build a predictor
             raise bad(f"hyper-parameters do not build a predictor ({exc})") from None
         try:
