@@ -14,8 +14,10 @@ import numpy as np
 
 from modlearn.hardware import (
     ZERO,
+    ActionMap,
     Actuated,
     BodyVelocity,
+    Drivable,
     Drive,
     DriveLimits,
     DriveStatus,
@@ -50,13 +52,25 @@ def _fail(component: Any, promise: str) -> AssertionError:
 # --- environment -----------------------------------------------------------------------------
 
 
+def _outcome(env: Environment, info: Any) -> tuple[Outcome, str | None]:
+    """``info``'s outcome and detail, checked: an :class:`Outcome` and, if given, a ``str``."""
+    try:
+        outcome = Outcome(info["outcome"])
+    except (KeyError, TypeError, ValueError):
+        raise _fail(env, f"info['outcome'] must be a modlearn.Outcome, got {info.get('outcome')!r}") from None
+    detail = info.get("outcome_detail")
+    if detail is not None and not isinstance(detail, str):
+        raise _fail(env, f"info['outcome_detail'] must be a str, got {detail!r}")
+    return outcome, detail
+
+
 def _run_trial(env: Environment, seed: int, actions: list[int], opponent: str | None) -> list[tuple]:
     options = {"opponent_policy": opponent} if opponent else None
     s, info = env.reset(seed=seed, options=options)
-    out = [(s, 0.0, False, False, int(info["outcome"]))]
+    out = [(s, 0.0, False, False, *_outcome(env, info))]
     for a in actions:
         s, r, term, trunc, info = env.step(a)
-        out.append((s, r, term, trunc, int(info["outcome"])))
+        out.append((s, r, term, trunc, *_outcome(env, info)))
         if term or trunc:
             break
     return out
@@ -72,13 +86,21 @@ def check_environment(make: Callable[[], Environment], *, max_steps: int = 5000,
             raise _fail(env, f"'{name}' must be a positive int")
     if not env.opponent_policies:
         raise _fail(env, "'opponent_policies' must name at least one policy")
+    shape = env.state_shape
+    if (not isinstance(shape, tuple) or not shape or not all(isinstance(n, int) and n >= 1 for n in shape)
+            or math.prod(shape) != env.n_states):  # fmt: skip
+        raise _fail(env, f"'state_shape' must be a tuple of positive ints whose product is n_states, got {shape!r}")
+    if isinstance(env, Drivable):
+        actions = env.action_map()
+        if not isinstance(actions, ActionMap) or actions.n_actions != env.n_actions:
+            raise _fail(env, "action_map() must be a modlearn.hardware.ActionMap with one velocity per action")
 
     state, info = env.reset(seed=seed)
     if not isinstance(state, int | np.integer) or not 0 <= int(state) < env.n_states:
         raise _fail(env, f"reset() state {state!r} is not an int in range(n_states)")
     if not isinstance(info, dict) or "outcome" not in info or "opponent_policy" not in info:
         raise _fail(env, "reset() info must be a dict with 'outcome' and 'opponent_policy'")
-    if Outcome(info["outcome"]) is not Outcome.NONE:
+    if _outcome(env, info)[0] is not Outcome.NONE:
         raise _fail(env, "reset() outcome must be Outcome.NONE")
 
     for policy in env.opponent_policies:
@@ -114,9 +136,11 @@ def check_environment(make: Callable[[], Environment], *, max_steps: int = 5000,
     end = first[-1]
     if not (end[2] or end[3]):
         raise _fail(env, f"a trial of random actions did not end within {max_steps} steps")
-    if end[2] and Outcome(end[4]) in (Outcome.NONE, Outcome.TIMEOUT):
-        raise _fail(env, "a terminated trial must report a terminal outcome")
-    if end[3] and not end[2] and Outcome(end[4]) is not Outcome.TIMEOUT:
+    if any(row[4] is not Outcome.NONE for row in first[:-1]):
+        raise _fail(env, "the outcome must be Outcome.NONE until the trial ends")
+    if end[2] and end[4] not in (Outcome.SUCCESS, Outcome.FAILURE):
+        raise _fail(env, "a terminated trial must report Outcome.SUCCESS or Outcome.FAILURE")
+    if end[3] and not end[2] and end[4] is not Outcome.TIMEOUT:
         raise _fail(env, "a truncated trial must report Outcome.TIMEOUT")
     second = _run_trial(env, seed, actions, env.opponent_policies[0])
     if first != second:

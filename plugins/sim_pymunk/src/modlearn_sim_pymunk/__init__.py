@@ -12,7 +12,16 @@ import gymnasium
 from modlearn_sim_pymunk.config import PassingConfig
 from modlearn_sim_pymunk.env import PassingEnv
 from modlearn_sim_pymunk.opponents import BUILTIN_POLICIES, OpponentPolicy, WorldView
-from modlearn_sim_pymunk.spaces import N_ACTIONS, N_STATES, STATE_SHAPE, decode_action, decode_state, encode_state
+from modlearn_sim_pymunk.outcomes import PassOutcome
+from modlearn_sim_pymunk.spaces import (
+    N_ACTIONS,
+    N_STATES,
+    STATE_SHAPE,
+    action_velocity,
+    decode_action,
+    decode_state,
+    encode_state,
+)
 
 GYM_ID = "modlearn/Passing3on1-v0"
 
@@ -23,6 +32,7 @@ __all__ = [
     "GYM_ID",
     "PassingConfig",
     "PassingEnv",
+    "PassOutcome",
     "OpponentPolicy",
     "WorldView",
     "BUILTIN_POLICIES",
@@ -32,4 +42,5 @@ __all__ = [
     "encode_state",
     "decode_state",
     "decode_action",
+    "action_velocity",
 ]
