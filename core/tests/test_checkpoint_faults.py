@@ -242,8 +242,8 @@ REFUSED = {
     "planner_of_version_2": (planner_file(lambda path, meta, state: write_arrays(path, "modlearn-planner_dp", 2, meta,
                                                                                  state)),
                              ["module1.planner", "it holds 'modlearn-planner_dp'"]),  # fmt: skip
-    "planner_file_kind": (planner_file(planner_container({"kind": "dp_robust"})),
-                          ["module1.planner", "kind: 'dp_robust'", "'dp'"]),  # fmt: skip
+    "planner_file_kind": (planner_file(planner_container({"kind": "dp"})),  # the run's planner is dp_robust
+                          ["module1.planner", "kind: 'dp'", "'dp_robust'"]),  # fmt: skip
     "planner_file_size": (planner_file(planner_container({"n_states": 5})), ["module1.planner", "n_states: 5"]),
     "planner_state_missing": (planner_file(planner_container({}, drop="qrow")), ["module1.planner", "qrow"]),
 }
