@@ -118,7 +118,8 @@ def test_a_disabled_plugin_gives_the_unknown_kind_message(tmp_path, monkeypatch)
 
     examples = Path(__file__).resolve().parents[2] / "examples"
     msg = error_of(examples / "passing.yaml", registry)
-    assert "line 6, environment: unknown kind 'pymunk_passing'; registered: (none" in msg
+    line = 1 + (examples / "passing.yaml").read_text().splitlines().index("environment:")
+    assert f"line {line}, environment: unknown kind 'pymunk_passing'; registered: (none" in msg
     from modlearn.config import validate_any
 
     with pytest.raises(ConfigError) as info:
