@@ -118,7 +118,7 @@ def test_a_disabled_plugin_gives_the_unknown_kind_message(tmp_path, monkeypatch)
 
     examples = Path(__file__).resolve().parents[2] / "examples"
     msg = error_of(examples / "passing.yaml", registry)
-    line = 1 + (examples / "passing.yaml").read_text().splitlines().index("environment:")
+    line = 1 + (examples / "passing.yaml").read_text().splitlines().index("  kind: pymunk_passing")
     assert f"line {line}, environment: unknown kind 'pymunk_passing'; registered: (none" in msg
     from modlearn.config import validate_any
 
