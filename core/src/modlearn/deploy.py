@@ -140,17 +140,22 @@ def precise_wait(deadline: float) -> None:
 def no_gc_pauses(switch_interval_s: float = 0.0005):
     """Timing for the control loop: the cyclic garbage collector stays out of the timed loop
     (it runs between episodes), and a short GIL switch interval gets the GIL back to the loop
-    quickly from the receive, watchdog and emulator threads."""
+    quickly from the receive, watchdog and emulator threads. Every object alive at the start is
+    frozen out of the collector (``gc.freeze``), so that the collection between episodes scans
+    only what the loop made: in a large process a full collection takes longer than a drive's
+    watchdog, which would stop the robot between episodes."""
     import sys
 
     was, old = gc.isenabled(), sys.getswitchinterval()
     gc.collect()
+    gc.freeze()
     gc.disable()
     sys.setswitchinterval(switch_interval_s)
     try:
         yield
     finally:
         sys.setswitchinterval(old)
+        gc.unfreeze()
         if was:
             gc.enable()
 
