@@ -19,6 +19,7 @@ TRAINING = [
     "schedule=[{trials: 250, opponent: block_right}]",
     "agent.new_module.enabled=false",
     "agent.max_modules=1",
+    "agent.opening.min_modules=1",  # the held stop at the start also for one module: a start the HIL timing does not upset
 ]
 
 
