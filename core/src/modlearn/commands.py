@@ -9,7 +9,7 @@ import os
 import signal
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -218,6 +218,19 @@ def plot_command(
     out.print(f"wrote {output}")
 
 
+
+def _experiment_base(config: Path, set_: list[str] | None) -> dict[str, Any]:
+    """An experiment's base config: CONFIG with the --set overrides, validated (notes printed)."""
+    from modlearn.config import apply_overrides, experiment_model
+
+    registry = get_plugins().registry
+    base, root = read_yaml(config)
+    notes: list[str] = []
+    base, applied = apply_overrides(base, set_ or [], experiment_model(registry), notes)
+    validate_config(base, registry, source=str(config), root=root, overrides=applied)
+    print_notes(notes)
+    return base
+
 def fig7_command(
     config: Annotated[Path, typer.Option("--config", help="base config")] = Path("examples/passing.yaml"),
     seeds: Annotated[int, typer.Option(min=1, help="seeds per condition")] = 10,
@@ -241,15 +254,9 @@ def fig7_command(
     """
     import shlex
 
-    from modlearn.config import apply_overrides, experiment_model
     from modlearn.experiment import fig7
 
-    registry = get_plugins().registry
-    base, root = read_yaml(config)
-    notes: list[str] = []
-    base, applied = apply_overrides(base, set_ or [], experiment_model(registry), notes)
-    validate_config(base, registry, source=str(config), root=root, overrides=applied)
-    print_notes(notes)
+    base = _experiment_base(config, set_)
     if ray_address:
         os.environ["RAY_ADDRESS"] = ray_address
     names = [c.strip() for c in conditions.split(",") if c.strip()]
@@ -309,15 +316,9 @@ def base_command(
     runs whose success over the last WINDOW trials reaches THRESHOLD.
 
     Rerunning into the same --out keeps the finished runs and resumes the unfinished ones."""
-    from modlearn.config import apply_overrides, experiment_model
     from modlearn.experiment import base_learner, schedule_policies
 
-    registry = get_plugins().registry
-    base, root = read_yaml(config)
-    notes: list[str] = []
-    base, applied = apply_overrides(base, set_ or [], experiment_model(registry), notes)
-    validate_config(base, registry, source=str(config), root=root, overrides=applied)
-    print_notes(notes)
+    base = _experiment_base(config, set_)
     if window > trials:
         fail(f"--window {window} must be between 1 and --trials ({trials})")
     names = [c.strip() for c in opponents.split(",") if c.strip()] if opponents else schedule_policies(base["schedule"])
