@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 
 import gymnasium
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -250,3 +251,74 @@ def test_a_trial_ending_at_the_goal_is_a_success_exactly_when_its_reward_reaches
     steps = [env.step(1) for _ in range(n - 1)]  # the goal pays 1.0
     assert all(s[4]["outcome"] is Outcome.NONE for s in steps[:-1]) and steps[-1][2]
     assert steps[-1][4]["outcome"] is (Outcome.SUCCESS if 1.0 >= threshold else Outcome.FAILURE)
+
+
+# --- pictures (record_frames, modlearn replay) ---------------------------------------------------
+
+
+def test_record_frames_passes_a_picture_per_reset_and_step_and_changes_nothing():
+    pytest.importorskip("pygame", reason="the toy-text pictures need pygame (the plugin's video extra)")
+    cfg = GymnasiumEnvConfig(id="FrozenLake-v1", kwargs={"is_slippery": True},  # drawn from the env's generator
+                             contexts={"west": {"kwargs": {"desc": WEST}}, "east": {"kwargs": {"desc": EAST}}})
+    actions = [DOWN, DOWN, RIGHT, DOWN, LEFT, DOWN, UP, RIGHT] * 3
+    plain, drawn = GymnasiumEnv(cfg), GymnasiumEnv(cfg)
+    frames: list[np.ndarray] = []
+    assert drawn.record_frames(frames.append) == 4.0  # FrozenLake's render_fps
+    for context in ("east", "west"):
+        for seed in (0, 1):
+            frames.clear()
+            first = (plain.reset(seed=seed, options={"opponent_policy": context}),
+                     drawn.reset(seed=seed, options={"opponent_policy": context}))  # fmt: skip
+            assert first[0] == first[1] and len(frames) == 1
+            steps = 0
+            for a in actions:
+                a_plain, a_drawn = plain.step(a), drawn.step(a)
+                steps += 1
+                assert a_plain == a_drawn and len(frames) == 1 + steps
+                if a_plain[2] or a_plain[3]:
+                    break
+            assert {f.shape for f in frames} == {(320, 320, 3)}  # 5 x 5 cells of 64 pixels, the same size all along
+            assert {f.dtype for f in frames} == {np.dtype(np.uint8)}
+            assert len({f.tobytes() for f in frames}) > 1  # the elf moves
+    # the two maps differ in their goal corner: the first pictures differ
+    pics = {}
+    for context in ("west", "east"):
+        frames.clear()
+        drawn.reset(seed=0, options={"opponent_policy": context})
+        pics[context] = frames[0]
+    assert not np.array_equal(pics["west"], pics["east"])
+    assert drawn.record_frames(None) is None
+    frames.clear()
+    drawn.reset(seed=0, options={"opponent_policy": "west"})
+    drawn.step(DOWN)
+    assert frames == []  # stopped: nothing more is drawn
+    drawn.close()
+    plain.close()
+
+
+def test_an_environment_without_pictures_gives_none():
+    env = GymnasiumEnv(GymnasiumEnvConfig(id="modlearn-test/Shifted-v0"))
+    frames: list = []
+    assert env.record_frames(frames.append) is None
+    env.reset(seed=0)
+    env.step(1)
+    assert frames == []
+
+
+@pytest.mark.skipif(not _schedule_accepts_contexts(), reason="the core's check_schedule reads the environment class's "
+                    "opponent_policies, not the config's: the contexts' names are refused (core change needed)")
+def test_modlearn_replay_draws_a_gymnasium_run(tmp_path):
+    pytest.importorskip("pygame", reason="the toy-text pictures need pygame (the plugin's video extra)")
+    imageio = pytest.importorskip("imageio.v2", reason="replay writes videos with imageio (modlearn[video])")
+    from modlearn import api
+
+    run = api.train(EXAMPLE, run_dir=tmp_path / "run", overrides=["schedule.0.trials=30", "schedule.1.trials=30",
+                                                                   "schedule.2.trials=10"])  # fmt: skip
+    res = api.replay(run.directory, tmp_path / "lake.gif", opponent="east", trials=2)
+    frames = imageio.mimread(tmp_path / "lake.gif", memtest=False)
+    assert res["fps"] == 4.0 and [t["opponent"] for t in res["trials"]] == ["east", "east"]
+    # a picture at the reset and one per step, each with the band below it
+    assert len(frames) == res["frames"] == sum(t["steps"] + 1 for t in res["trials"])
+    from modlearn.replay import BAND
+
+    assert {np.asarray(f).shape[:2] for f in frames} == {(-(-(320 + BAND) // 16) * 16, 320)}  # picture, band, padding

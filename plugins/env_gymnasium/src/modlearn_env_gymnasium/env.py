@@ -8,6 +8,9 @@ floor). The schedule picks the context of each trial as it picks an opponent els
 gymnasium environment is made per context when the component is built, so switching costs nothing.
 
 States and actions are the Discrete spaces' elements shifted to start at 0 (``Discrete(n, start)``).
+Pictures for ``modlearn replay`` (:meth:`GymnasiumEnv.record_frames`) are the environment's own
+``render_mode="rgb_array"`` images, from a second environment per context made when recording
+starts (FrozenLake's need pygame: the plugin's ``video`` extra).
 How a trial ends (:class:`modlearn.Outcome`): gymnasium's ``terminated`` with a last reward of at
 least ``success_reward`` is ``SUCCESS`` (FrozenLake's goal gives 1), any other termination
 ``FAILURE`` (a hole), a truncation without termination ``TIMEOUT`` (the step limit).
@@ -16,7 +19,10 @@ least ``success_reward`` is ``SUCCESS`` (FrozenLake's goal gives 1), any other t
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any, ClassVar
+
+import numpy as np
 
 from modlearn import Environment, Outcome
 
@@ -51,6 +57,8 @@ class GymnasiumEnv(Environment):
         super().__init__(config)
         self.opponent_policies = config.opponent_policies
         self._envs: dict[str, Any] = {}
+        self._drawing: dict[str, Any] = {}  # per context, the same environment made with render_mode="rgb_array"
+        self._sink: Callable[[np.ndarray], None] | None = None
         try:
             for name in self.opponent_policies:
                 self._envs[name] = self._make(name)
@@ -84,7 +92,7 @@ class GymnasiumEnv(Environment):
     def _where(self, name: str) -> str:
         return f"environment.contexts.{name} ({self.config.id})"
 
-    def _make(self, name: str) -> Any:
+    def _make(self, name: str, render_mode: str | None = None) -> Any:
         import gymnasium
 
         c = self.config
@@ -92,6 +100,8 @@ class GymnasiumEnv(Environment):
         kwargs = {**c.kwargs, **ctx.kwargs}
         if c.max_episode_steps is not None:
             kwargs["max_episode_steps"] = c.max_episode_steps
+        if render_mode is not None:
+            kwargs["render_mode"] = render_mode
         try:
             env = gymnasium.make(c.id, **kwargs)
         except Exception as exc:  # noqa: BLE001 -- the env's own check of its keywords: any exception
@@ -111,12 +121,14 @@ class GymnasiumEnv(Environment):
         if name not in self._envs:
             raise ValueError(f"unknown context {name!r} (the opponent_policy of reset); the contexts: "
                              f"{', '.join(self.opponent_policies)}")  # fmt: skip
-        self._context, self._env = name, self._envs[name]
+        self._context, self._env = name, (self._drawing if self._sink is not None else self._envs)[name]
         obs, _ = self._env.reset(seed=seed)
+        self._draw()
         return int(obs) - self._obs_start, {"outcome": Outcome.NONE, "opponent_policy": name}
 
     def step(self, action: int) -> tuple[int, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, _ = self._env.step(int(action) + self._act_start)
+        self._draw()
         reward = float(reward)
         if terminated:
             outcome = Outcome.SUCCESS if reward >= self.config.success_reward else Outcome.FAILURE
@@ -125,6 +137,51 @@ class GymnasiumEnv(Environment):
         return int(obs) - self._obs_start, reward, bool(terminated), bool(truncated), {
             "outcome": outcome, "opponent_policy": self._context}  # fmt: skip
 
+    def record_frames(self, sink: Callable[[np.ndarray], None] | None) -> float | None:
+        """Pass ``sink`` the environment's ``rgb_array`` picture after the next :meth:`reset` and
+        after each :meth:`step` (one frame per step), at its ``metadata["render_fps"]`` (4 if it
+        gives none); ``None`` stops (the drawing environments are closed by :meth:`close`). The pictures come from a second environment per context, made
+        with ``render_mode="rgb_array"`` here, which a trial starts on from its next :meth:`reset`:
+        with the same seed it gives the same states, rewards and infos. Returns ``None`` (no
+        pictures) when the environment has no ``rgb_array`` mode; a context whose drawing
+        environment cannot be made raises ``ValueError`` naming it."""
+        if sink is None:
+            self._sink = None  # a trial under way goes on, undrawn; the next reset is on the plain environment
+            return None
+        first = self._envs[self.opponent_policies[0]]
+        if "rgb_array" not in first.metadata.get("render_modes", ()):
+            return None
+        if not self._drawing:
+            try:
+                for name in self.opponent_policies:
+                    self._drawing[name] = self._make(name, render_mode="rgb_array")
+            except ValueError:
+                self._close_drawing()
+                raise
+        self._sink = sink
+        return float(first.metadata.get("render_fps") or 4)
+
+    def _draw(self) -> None:
+        if self._sink is None:
+            return
+        try:
+            picture = self._env.render()
+        except Exception as exc:  # noqa: BLE001 -- the environment's own renderer (a missing pygame): any exception
+            raise ValueError(f"{self._where(self._context)}: render() failed: {type(exc).__name__}: {exc} (pictures of "
+                             "the toy-text tasks need pygame: pip install 'modlearn-env_gymnasium[video]')") from None
+        frame = np.asarray(picture)
+        if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+            raise ValueError(f"{self._where(self._context)}: render() gave an array of shape {frame.shape} and dtype "
+                             f"{frame.dtype}, not an H x W x 3 uint8 picture")  # fmt: skip
+        self._sink(frame)
+
+    def _close_drawing(self) -> None:
+        for env in self._drawing.values():
+            env.close()
+        self._drawing = {}
+
     def close(self) -> None:
         for env in getattr(self, "_envs", {}).values():
             env.close()
+        if getattr(self, "_drawing", None):
+            self._close_drawing()
