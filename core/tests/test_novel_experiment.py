@@ -130,3 +130,18 @@ def test_the_novel_experiment_on_the_passing_task_quick(modlearn_plugins, tmp_pa
     assert s["known"] == list(NOVEL_KNOWN) and s["novel"] == NOVEL_NEW and len(s["stages"]) == 5
     params = inspect.signature(novel_command).parameters  # the command's defaults are the experiment's
     assert params["known"].default == ",".join(NOVEL_KNOWN) and params["novel"].default == NOVEL_NEW
+
+
+@pytest.mark.parametrize("command", ["novel", "base", "fig7"])
+def test_each_experiment_takes_the_executor_and_refuses_an_unknown_one_before_writing(toy_dist, tmp_path, command):
+    from modlearn.commands import base_command, fig7_command
+
+    for fn in (novel_command, base_command, fig7_command):  # the same two options on each experiment
+        params = inspect.signature(fn).parameters
+        assert params["executor"].default == "local" and params["ray_address"].default is None
+    cfg = tmp_path / "toy.yaml"
+    cfg.write_text(TOY_CONFIG)
+    res = cli(["experiment", command, "--config", str(cfg), "--seeds", "1", "--out", "out", "--executor", "slurm"],
+              toy_dist, tmp_path)  # fmt: skip
+    assert res.returncode == 2 and res.stderr.strip() == "unknown executor 'slurm'; use 'local' or 'ray'", res.stderr
+    assert not (tmp_path / "out").exists()

@@ -36,6 +36,9 @@ SetOption = Annotated[
     typer.Option("--set", help="override one value: dotted.key=value (validated like the file)"),
 ]
 
+ExecutorOption = Annotated[str, typer.Option(help="local or ray (RAY_ADDRESS or --ray-address)")]
+RayAddressOption = Annotated[str | None, typer.Option("--ray-address", help="the Ray cluster of --executor ray")]
+
 OpponentOption = Annotated[
     list[str] | None,
     typer.Option("--opponent", help="this opponent policy only (repeatable; default: each of the environment's)"),

@@ -16,10 +16,12 @@ from rich.table import Table
 
 from modlearn import __version__
 from modlearn.cli_common import (
+    ExecutorOption,
     ExploreOption,
     KindOption,
     OpponentOption,
     ProgressReport,
+    RayAddressOption,
     SetOption,
     err,
     fail,
@@ -380,8 +382,8 @@ def fig7_command(
         "multi_sched,mono_sched,multi_nosched,oracle_sched,multi_sched_bayes,multi_nosched_bayes,multi_sched_paper"
     ),
     workers: Annotated[int, typer.Option(min=1, help="parallel processes")] = os.cpu_count() or 1,
-    executor: Annotated[str, typer.Option(help="local or ray (RAY_ADDRESS or --ray-address)")] = "local",
-    ray_address: Annotated[str | None, typer.Option("--ray-address")] = None,
+    executor: ExecutorOption = "local",
+    ray_address: RayAddressOption = None,
     set_: SetOption = None,
     force: Annotated[
         bool, typer.Option("--force", help="OUT holds runs of another config: set them aside and run them again")
@@ -397,8 +399,7 @@ def fig7_command(
     from modlearn.experiment import fig7
 
     base = _experiment_base(config, set_)
-    if ray_address:
-        os.environ["RAY_ADDRESS"] = ray_address
+    _check_executor(executor, ray_address)
     names = [c.strip() for c in conditions.split(",") if c.strip()]
     total = len(names) * seeds
     prog = ProgressReport("fig7", total, unit="runs")
@@ -437,6 +438,19 @@ def fig7_command(
         raise typer.Exit(128 + result.signum if result.signum is not None else 1)
 
 
+def _check_executor(executor: str, ray_address: str | None) -> None:
+    """``--executor`` checked before anything is written; ``--ray-address``: the cluster Ray
+    connects to (what ``RAY_ADDRESS`` says otherwise)."""
+    from modlearn.experiment import check_executor
+
+    try:
+        check_executor(executor)
+    except ValueError as exc:
+        fail(str(exc))
+    if ray_address:
+        os.environ["RAY_ADDRESS"] = ray_address
+
+
 def _stop_if_unfinished(result: Any) -> None:
     """An experiment's failed runs, one line each, and, if any failed or a signal stopped it, the
     message that no summary was written and the exit (128 + the signal, else 1)."""
@@ -462,6 +476,8 @@ def base_command(
     window: Annotated[int, typer.Option(min=1, help="success is measured over the last this many trials")] = 100,
     threshold: Annotated[float, typer.Option(min=0.0, max=1.0, help="a run learns if its success reaches this")] = 0.9,
     workers: Annotated[int, typer.Option(min=1, help="parallel processes")] = 1,
+    executor: ExecutorOption = "local",
+    ray_address: RayAddressOption = None,
     set_: SetOption = None,
 ) -> None:
     """The base learner: one module against each opponent alone; the fraction of (seed, opponent)
@@ -471,6 +487,7 @@ def base_command(
     from modlearn.experiment import base_learner, schedule_policies
 
     base = _experiment_base(config, set_)
+    _check_executor(executor, ray_address)
     if window > trials:
         fail(f"--window {window} must be between 1 and --trials ({trials})")
     names = [c.strip() for c in opponents.split(",") if c.strip()] if opponents else schedule_policies(base["schedule"])
@@ -478,7 +495,7 @@ def base_command(
     try:
         prog.start()
         result = base_learner(base, output, seeds=seeds, first_seed=first_seed, opponents=names, trials=trials,
-                              window=window, threshold=threshold, workers=workers,
+                              window=window, threshold=threshold, workers=workers, executor=executor,
                               on_done=lambda res: prog.advance() if res.status == "finished" else None)  # fmt: skip
     finally:
         prog.stop()
@@ -519,6 +536,8 @@ def novel_command(
         int, typer.Option(min=1, help="trials random among the known ones and the novel one")
     ] = 400,
     workers: Annotated[int, typer.Option(min=1, help="parallel processes")] = 1,
+    executor: ExecutorOption = "local",
+    ray_address: RayAddressOption = None,
     set_: SetOption = None,
     force: Annotated[
         bool, typer.Option("--force", help="OUT holds runs of another config: set them aside and run them again")
@@ -532,12 +551,13 @@ def novel_command(
     from modlearn.experiment import novel as novel_experiment
 
     base = _experiment_base(config, set_)
+    _check_executor(executor, ray_address)
     names = [c.strip() for c in known.split(",") if c.strip()]
     prog = ProgressReport("novel", seeds, unit="runs")
     try:
         result = novel_experiment(base, output, seeds=seeds, first_seed=first_seed, known=names, novel=novel.strip(),
                                   turn_trials=turn_trials, random_trials=random_trials, novel_trials=novel_trials,
-                                  workers=workers, force=force, on_start=lambda _: prog.start(),
+                                  workers=workers, executor=executor, force=force, on_start=lambda _: prog.start(),
                                   on_done=lambda res: prog.advance() if res.status == "finished" else None)  # fmt: skip
     finally:
         prog.stop()

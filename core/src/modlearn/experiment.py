@@ -208,13 +208,23 @@ class _Signals:
             signal.signal(sig, old)
 
 
+#: where an experiment's runs go: processes on this machine, or a Ray cluster
+EXECUTORS = ("local", "ray")
+
+
+def check_executor(executor: str) -> str:
+    """``executor`` if it is one of :data:`EXECUTORS`, else a ``ValueError`` naming them."""
+    if executor not in EXECUTORS:
+        raise ValueError(f"unknown executor '{executor}'; use {' or '.join(repr(e) for e in EXECUTORS)}")
+    return executor
+
+
 def run_jobs(jobs: list[tuple[dict[str, Any], str]], *, workers: int, executor: str = "local",
              on_done: Callable[[JobResult], None] | None = None) -> tuple[list[JobResult], int | None]:  # fmt: skip
     """Run ``(config, run_dir)`` jobs on local processes or a Ray cluster; each run is resumed from
     its checkpoint if it has one. SIGINT or SIGTERM cancels the jobs not started and stops the
     running ones at a trial boundary with a checkpoint. Returns the results and the signal."""
-    if executor not in ("local", "ray"):
-        raise ValueError(f"unknown executor '{executor}'; use 'local' or 'ray'")
+    check_executor(executor)
     if workers < 1:
         raise ValueError(f"workers: {workers}; at least 1")
     results: list[JobResult] = []
