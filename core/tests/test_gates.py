@@ -292,3 +292,31 @@ def test_the_window_s_kept_log_g_is_the_sum_of_its_steps(ops, lam):
             want = [lam * x for x in want]
         assert window.log_g(lam, 2) == want
         assert window.log_g(lam, 2) == want  # again, from what it kept
+
+
+@settings(max_examples=80, deadline=None)
+@given(trials=st.lists(st.lists(st.tuples(
+    st.tuples(st.integers(0, 3), st.integers(0, 1), st.integers(0, 3), st.sampled_from([0.0, 1.0, 0.4]), st.booleans()),
+    st.lists(st.tuples(st.floats(1e-6, 1.0), st.sampled_from([0.0, 1.0, 2.0, 5.0, 40.0]), st.floats(0.0, 1.0)),
+             min_size=2, max_size=2), st.integers(0, 1)), min_size=1, max_size=15), min_size=1, max_size=6),
+       min_trials=st.integers(0, 3), outcome_alarm=st.sampled_from([None, 0.5, 5.0]),
+       threshold=st.sampled_from([0.0, 0.5, 3.0, 20.0]))  # fmt: skip
+def test_trial_fit_s_one_pass_queries_are_its_lists(trials, min_trials, outcome_alarm, threshold):
+    """shown_wrong() and all_wrong(), which the fit gate asks at every step, are what the list
+    queries say: [LLR > threshold and condemned()] and all(mature()) and all(wrong())."""
+    fit = TrialFit(FitConfig(min_trials=min_trials, min_known=2, outcome_alarm=outcome_alarm))
+    for _ in range(2):
+        fit.add_module()
+
+    def check():
+        assert fit.shown_wrong(threshold) == [e > threshold and k for e, k in zip(fit.total, fit.condemned())]
+        assert fit.all_wrong(threshold) == (all(fit.mature()) and all(fit.wrong(threshold)))
+
+    for steps in trials:
+        for tr, per_module, selected in steps:
+            probs, visits, unseen = (list(col) for col in zip(*per_module, strict=True))
+            fit.note_selected(selected)
+            fit.step_llr(Transition(*tr), probs, visits, unseen)
+            check()
+        fit.end_trial(learn=True)
+        check()

@@ -164,6 +164,28 @@ class TrialFit:
         return [cusum + end > alarm and m
                 for cusum, end, m in zip(self.outcome_cusum, self._outcome_llr, self.mature(), strict=True)]  # fmt: skip
 
+    def shown_wrong(self, threshold: float) -> list[bool]:
+        """Modules this trial's own evidence has shown wrong: the LLR past ``threshold`` and the
+        known pairs agreeing (:meth:`condemned`), in one pass over the modules."""
+        mk = self.c.min_known
+        return [e > threshold and n[1] >= mk and k > 0
+                for e, n, k in zip(self.total, self._counts, self._known_llr, strict=True)]  # fmt: skip
+
+    def all_wrong(self, threshold: float) -> bool:
+        """``all(mature()) and all(wrong(threshold))`` (section 3.4's "all gating signals are
+        small"), without building the lists: the gate asks it at every step."""
+        c = self.c
+        if min(self.trials_selected, default=c.min_trials) < c.min_trials:  # a young module: not all mature
+            return False
+        mk, alarm = c.min_known, c.outcome_alarm
+        for e, prev, n, k, cusum, end in zip(self.total, self._prev_leaned, self._counts, self._known_llr,
+                                             self.outcome_cusum, self._outcome_llr, strict=True):  # fmt: skip
+            # wrong(): the trial's fit (the LLR, the trial before leaning wrong, condemned()) or the
+            # outcome run (outcome_wrong(); every module is mature here)
+            if not (e > threshold and prev and n[1] >= mk and k > 0) and not (alarm is not None and cusum + end > alarm):
+                return False
+        return True
+
     def condemned(self) -> list[bool]:
         """Modules for which the known pairs of this trial themselves say "wrong" (see class doc)."""
         return [n[1] >= self.c.min_known and k > 0 for n, k in zip(self._counts, self._known_llr, strict=True)]

@@ -84,6 +84,7 @@ class FitGate(Gate):
         p = np.asarray(observation.prob, dtype=float).tolist()
         visits = np.asarray(observation.visits, dtype=float).tolist()
         t = observation.transition
+        window = self._window
         if not c.state_changes or t.next_state != t.state or t.terminal:
             if c.state_changes:  # p_i^t = P_i(s' | s, a) / (1 - P_i(s | s, a)), the probability of this change
                 stay = np.asarray(observation.stay_prob, dtype=float).tolist()
@@ -91,20 +92,20 @@ class FitGate(Gate):
             else:
                 changed = p
             mv = c.min_visits
-            self._window.push(changed, [v >= mv for v in visits])
-        log_g = self._window.log_g(c.lam, len(p))  # log g_i = lambda sum_t p_i^t (section 3.3)
+            window.push(changed, [v >= mv for v in visits])
+        log_g = window.log_g(c.lam, len(p))  # log g_i = lambda sum_t p_i^t (section 3.3)
         # a module the trial's own evidence has shown wrong (its LLR past alarm_llr, its known pairs
         # agreeing) is not selected again in the trial while another module is not
         fit, alarm = self._fit, c.alarm_llr
-        shown = [e > alarm and k for e, k in zip(fit.total, fit.condemned(), strict=True)]
-        if any(shown) and not all(shown):
-            self.selected = self._window.select([-math.inf if x else g for x, g in zip(shown, log_g, strict=True)],
-                                                self.selected)  # fmt: skip
+        shown = fit.shown_wrong(alarm)
+        if True in shown and False in shown:
+            self.selected = window.select([-math.inf if x else g for x, g in zip(shown, log_g, strict=True)],
+                                          self.selected)  # fmt: skip
         else:
-            self.selected = self._window.select(log_g, self.selected)
+            self.selected = window.select(log_g, self.selected)
         fit.note_selected(self.selected)
         fit.step_llr(t, p, visits, np.asarray(observation.novelty, dtype=float).tolist())
-        all_bad = all(fit.mature()) and all(fit.wrong(alarm))
+        all_bad = fit.all_wrong(alarm)  # every module mature and wrong (section 3.4)
         self._alarmed |= all_bad
         return GateDecision(self.selected, all_bad, np.array(log_g))
 
