@@ -33,8 +33,8 @@ def test_the_kernel_builds_the_tables_of_the_numpy_update(n_states, n_actions, d
         model = pred.planning_model()
         oracle.planning_model()
         pred.update(*cols)
-        update_oracle.add_to_tables(oracle, cols[0].astype(np.int64), cols[1].astype(np.int64),
-                                    cols[2].astype(np.int64), cols[3].astype(np.float64), cols[4].astype(bool))  # fmt: skip
+        s, a, s2 = (c.astype(np.int64) for c in cols[:3])
+        update_oracle.add_to_tables(oracle, s, a, s2, cols[3].astype(np.float64), cols[4].astype(bool))
         for k in TABLES:
             got, want = getattr(pred, k), getattr(oracle, k)
             assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), k

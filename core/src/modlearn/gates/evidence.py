@@ -175,14 +175,15 @@ class TrialFit:
         """``all(mature()) and all(wrong(threshold))`` (section 3.4's "all gating signals are
         small"), without building the lists: the gate asks it at every step."""
         c = self.c
-        if min(self.trials_selected, default=c.min_trials) < c.min_trials:  # a young module: not all mature
+        if self.trials_selected and min(self.trials_selected) < c.min_trials:  # a young module: not all mature
             return False
         mk, alarm = c.min_known, c.outcome_alarm
         for e, prev, n, k, cusum, end in zip(self.total, self._prev_leaned, self._counts, self._known_llr,
                                              self.outcome_cusum, self._outcome_llr, strict=True):  # fmt: skip
             # wrong(): the trial's fit (the LLR, the trial before leaning wrong, condemned()) or the
             # outcome run (outcome_wrong(); every module is mature here)
-            if not (e > threshold and prev and n[1] >= mk and k > 0) and not (alarm is not None and cusum + end > alarm):
+            fit_wrong = e > threshold and prev and n[1] >= mk and k > 0
+            if not fit_wrong and not (alarm is not None and cusum + end > alarm):
                 return False
         return True
 
@@ -273,24 +274,27 @@ class TrialFit:
         step is one observation, so numpy's per-call cost would outweigh its work."""
         c = self.c
         mv = c.min_visits
-        # a known pair's outcome is new when the module expects fewer than half an occurrence of it
-        novel = [v >= mv and p * (v + 1) < 0.5 for p, v in zip(probs, visits, strict=True)]
-        recounted = False  # the same new transition again: no new evidence from the modules it surprises
-        if any(novel):
-            t = (int(tr.state), int(tr.action), int(tr.next_state))
-            recounted = t in self._novel_seen
-            self._novel_seen.add(t)
-        out = [0.0] * len(probs)
+        recounted = None  # the same new transition again: no new evidence from the modules it surprises
+        out = []
         counts, known_llr = self._counts, self._known_llr
-        for i, (v, is_novel, mass, terms) in enumerate(zip(visits, novel, unseen, self._terms(), strict=True)):
-            if recounted and is_novel:
-                continue
+        for i, (p, v, mass, terms) in enumerate(zip(probs, visits, unseen, self._terms(), strict=True)):
             cov, cov_w, unknown, base, known = terms
             n = counts[i]
-            n[0] += 1
             if v < mv:  # an unknown pair
-                out[i] = unknown
+                n[0] += 1
+                out.append(unknown)
                 continue
+            # a known pair's outcome is new when the module expects fewer than half an occurrence of it
+            is_novel = p * (v + 1) < 0.5
+            if is_novel:
+                if recounted is None:  # the first module it surprises looks the transition up
+                    t = (int(tr.state), int(tr.action), int(tr.next_state))
+                    recounted = t in self._novel_seen
+                    self._novel_seen.add(t)
+                if recounted:
+                    out.append(0.0)
+                    continue
+            n[0] += 1
             n[1] += 1
             # the module's measured rate of surprises where it is right, or the pair's own unseen
             # mass (Predictor.novelty) if higher
@@ -299,10 +303,10 @@ class TrialFit:
                 known = self._known_terms(cov, cov_w, nov)
             if is_novel:
                 n[2] += 1
-                out[i] = known[0]
+                out.append(known[0])
                 known_llr[i] += known[1]
             else:
-                out[i] = known[2]
+                out.append(known[2])
                 known_llr[i] += known[3]
         if tr.terminal and any(self._steps_selected):
             # how the trial ended, for the module that acted most in it: a module whose trials

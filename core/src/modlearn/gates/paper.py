@@ -41,20 +41,25 @@ class SignalWindow:
 
     def __init__(self, size: int) -> None:
         self.steps: deque[tuple[list[float], list[bool]]] = deque(maxlen=size)
+        self._p: deque[list[float]] = deque(maxlen=size)  # the steps' p_i^t alone, what log_g adds
         self._log_g: tuple[float, int, list[float]] | None = None  # (lam, n, log g) of the window as it is
 
     def push(self, p: list[float], seen: list[bool]) -> None:
         self.steps.append((p, seen))
+        self._p.append(p)
         self._log_g = None
 
     def clear(self) -> None:
         self.steps.clear()
+        self._p.clear()
         self._log_g = None
 
     def restore(self, steps: list[tuple[list[float], list[bool]]]) -> None:
         """The window becomes ``steps`` (checked by :meth:`read`)."""
         self.steps.clear()
         self.steps.extend(steps)
+        self._p.clear()
+        self._p.extend(p for p, _seen in self.steps)
         self._log_g = None
 
     def log_g(self, lam: float, n: int) -> list[float]:
@@ -63,11 +68,10 @@ class SignalWindow:
         memo = self._log_g
         if memo is not None and memo[0] == lam and memo[1] == n:
             return list(memo[2])
-        if not self.steps:
+        if not self._p:
             out = [0.0] * n
         else:  # each module's p_i^t of the window, oldest first, added in that order
-            out = [lam * reduce(add, column)  # g_i = prod_t exp(lambda p_i^t)
-                   for column in zip(*(p for p, _seen in self.steps), strict=True)]
+            out = [lam * reduce(add, column) for column in zip(*self._p, strict=True)]  # g_i = prod_t exp(lambda p_i^t)
         self._log_g = (lam, n, out)
         return list(out)
 

@@ -175,9 +175,9 @@ class CountsPredictor(Predictor):
         S, A = self.n_states, self.n_actions
         pair = s * A + a
         ekey = (pair * S + s2) * 2 + t
-        (self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum, self._rsum, self._rsum2,
-         new_edges, new_rows) = _kernels().add_batch(self._rkey, self._rn, self._rsingle, self._ekey, self._ecount,
-                                                     self._ersum, self._rsum, self._rsum2, pair, ekey, r, S)  # fmt: skip
+        tables = (self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum, self._rsum, self._rsum2)
+        *tables, new_edges, new_rows = _kernels().add_batch(*tables, pair, ekey, r, S)
+        self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum, self._rsum, self._rsum2 = tables
         self._model = None
         if new_edges or new_rows:
             self._structure = None
