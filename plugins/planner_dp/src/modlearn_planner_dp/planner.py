@@ -210,7 +210,7 @@ class DPPlanner(Planner):
         self.n_states = int(n_states)
         self.n_actions = int(n_actions)
         self.seed = int(seed)
-        self.rng = np.random.default_rng(self.seed)
+        self.reseed(self.seed)
         cfg = self.config
         self.gamma = float(cfg.gamma)
         self.unknown = float(cfg.r_max / (1.0 - cfg.gamma) if cfg.unknown == "optimistic" else cfg.unknown_value)
@@ -336,16 +336,29 @@ class DPPlanner(Planner):
         return self.config.epsilon * c / (c + float(self.state_visits()[state]))
 
     def reseed(self, seed: int) -> None:
-        self.rng = np.random.default_rng(seed)
+        """The generator restarts from ``seed``; it is built when first used (:attr:`rng`): the
+        learner reseeds every module each trial, and a module that does not act, or acts with
+        neither exploration nor ties, never draws from it."""
+        self._rng, self._rng_seed = None, int(seed)
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The planner's generator, ``numpy.random.default_rng`` of the last :meth:`reseed`."""
+        if self._rng is None:
+            self._rng = np.random.default_rng(self._rng_seed)
+        return self._rng
+
+    @rng.setter
+    def rng(self, generator: np.random.Generator) -> None:
+        self._rng = generator
 
     def act(self, state: int, *, explore: bool = True) -> int:
-        rng = self.rng
-        if explore and self.config.epsilon > 0 and rng.random() < self.epsilon(int(state)):
-            return int(rng.integers(self.n_actions))
+        if explore and self.config.epsilon > 0 and self.rng.random() < self.epsilon(int(state)):
+            return int(self.rng.integers(self.n_actions))
         n = self._greedy(int(state))
         if n == 1:
             return int(self._ties[0])
-        return int(self._ties[rng.integers(n)])
+        return int(self._ties[self.rng.integers(n)])
 
     # --- state ----------------------------------------------------------------------------------
 
