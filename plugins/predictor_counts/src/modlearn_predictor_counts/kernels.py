@@ -81,6 +81,47 @@ def score(rkey, rn, rsingle, ekey, ecount, rsum, rsum2, n_states, n_actions, s, 
 
 
 @njit(cache=True)
+def _rows(keys, new_keys):
+    """Where the sorted, unique ``new_keys`` go in the sorted table ``keys``: each one's row in
+    the merged table, whether ``keys`` has it already, and the merged table's length."""
+    u = len(new_keys)
+    at, found = np.empty(u, np.int64), np.empty(u, np.bool_)
+    fresh = 0
+    for q in range(u):
+        key = new_keys[q]
+        lo, hi = 0, len(keys)
+        while lo < hi:  # searchsorted's left side
+            mid = (lo + hi) >> 1
+            if keys[mid] < key:
+                lo = mid + 1
+            else:
+                hi = mid
+        found[q] = lo < len(keys) and keys[lo] == key
+        at[q] = lo + fresh  # the old rows before it and the new ones before it
+        if not found[q]:
+            fresh += 1
+    return at, found, len(keys) + fresh
+
+
+@njit(cache=True)
+def _grow(col, at, found, n, fill):
+    """A new column of length ``n``: ``col``'s rows, with ``fill[q]`` inserted at row ``at[q]`` for
+    each new key q (not ``found``); the old rows are copied in blocks."""
+    out = np.empty(n, col.dtype)
+    i = o = 0
+    for q in range(len(at)):
+        if not found[q]:
+            block = at[q] - o
+            out[o : o + block] = col[i : i + block]
+            i += block
+            o += block
+            out[o] = fill[q]
+            o += 1
+    out[o:] = col[i:]
+    return out
+
+
+@njit(cache=True)
 def add_batch(rkey, rn, rsingle, ekey, ecount, ersum, rsum, rsum2, pair, edge, r, n_states):
     """Fold a batch of transitions (``pair`` = s*A+a, ``edge`` = its edge key, ``r`` its reward, in
     arrival order) into the sorted tables; returns new arrays (rkey, rn, rsingle, ekey, ecount,
@@ -97,75 +138,43 @@ def add_batch(rkey, rn, rsingle, ekey, ecount, ersum, rsum, rsum2, pair, edge, r
     ucount = np.zeros(u, np.int64)
     usum = np.zeros(u, np.float64)
     for t in range(m):
-        lo, hi = 0, u
-        while lo < hi:
-            mid = (lo + hi) >> 1
-            if uk[mid] < edge[t]:
-                lo = mid + 1
-            else:
-                hi = mid
-        at_u[t] = lo
-        ucount[lo] += 1
-        usum[lo] += r[t]
-    # merge the edges: the new table's rows in key order
-    E = len(ekey)
-    fresh = 0
+        q = index(uk, edge[t])
+        at_u[t] = q
+        ucount[q] += 1
+        usum[q] += r[t]
+    # the edges: n(s,a,s',terminal) and the batch's reward sum add; a new edge is a new row
+    at, found, n_e = _rows(ekey, uk)
+    zeros = np.zeros(u, np.float64)
+    k2 = _grow(ekey, at, found, n_e, uk)
+    c2 = _grow(ecount, at, found, n_e, ucount)
+    s2 = _grow(ersum, at, found, n_e, usum)
+    rs2 = _grow(rsum, at, found, n_e, zeros)
+    rq2 = _grow(rsum2, at, found, n_e, zeros)
     for q in range(u):
-        if index(ekey, uk[q]) < 0:
-            fresh += 1
-    n_e = E + fresh
-    k2, c2 = np.empty(n_e, np.int64), np.empty(n_e, np.int64)
-    s2, rs2, rq2 = np.empty(n_e, np.float64), np.empty(n_e, np.float64), np.empty(n_e, np.float64)
-    pos_u = np.empty(u, np.int64)  # each batch edge's row in the new table
-    i = q = o = 0
-    while o < n_e:
-        if q < u and (i >= E or uk[q] < ekey[i]):  # a new edge
-            k2[o], c2[o], s2[o], rs2[o], rq2[o] = uk[q], ucount[q], usum[q], 0.0, 0.0
-            pos_u[q] = o
-            q += 1
-        elif q < u and uk[q] == ekey[i]:  # an edge seen before: its counts add
-            k2[o], c2[o], s2[o], rs2[o], rq2[o] = ekey[i], ecount[i] + ucount[q], ersum[i] + usum[q], rsum[i], rsum2[i]
-            pos_u[q] = o
-            q += 1
-            i += 1
-        else:
-            k2[o], c2[o], s2[o], rs2[o], rq2[o] = ekey[i], ecount[i], ersum[i], rsum[i], rsum2[i]
-            i += 1
-        o += 1
+        if found[q]:
+            c2[at[q]] += ucount[q]
+            s2[at[q]] += usum[q]
     for t in range(m):  # the reward moments, one transition at a time in arrival order
-        j = pos_u[at_u[t]]
+        j = at[at_u[t]]
         rs2[j] += r[t]
         rq2[j] += r[t] * r[t]
-    # merge the pairs the same way: n(s, a) adds the batch's visits
+    # the pairs: n(s, a) adds the batch's visits
     up = np.unique(pair)
     v = len(up)
     pcount = np.zeros(v, np.int64)
     for t in range(m):
         pcount[index(up, pair[t])] += 1
-    K = len(rkey)
-    fresh_pairs = 0
+    pat, pfound, n_r = _rows(rkey, up)
+    rk2 = _grow(rkey, pat, pfound, n_r, up)
+    rn2 = _grow(rn, pat, pfound, n_r, pcount)
+    single2 = _grow(rsingle, pat, pfound, n_r, np.zeros(v, np.int64))
     for q in range(v):
-        if index(rkey, up[q]) < 0:
-            fresh_pairs += 1
-    n_r = K + fresh_pairs
-    rk2, rn2, single2 = np.empty(n_r, np.int64), np.empty(n_r, np.int64), np.empty(n_r, np.int64)
-    i = q = o = 0
-    while o < n_r:
-        if q < v and (i >= K or up[q] < rkey[i]):
-            rk2[o], rn2[o], single2[o] = up[q], pcount[q], 0
-            q += 1
-        elif q < v and up[q] == rkey[i]:
-            rk2[o], rn2[o], single2[o] = rkey[i], rn[i] + pcount[q], rsingle[i]
-            q += 1
-            i += 1
-        else:
-            rk2[o], rn2[o], single2[o] = rkey[i], rn[i], rsingle[i]
-            i += 1
-        o += 1
+        if pfound[q]:
+            rn2[pat[q]] += pcount[q]
     # outcomes (s', terminal) seen exactly once, per pair (Good-Turing): in or out of the count
     for q in range(u):
-        new = c2[pos_u[q]]
+        new = c2[at[q]]
         change = (1 if new == 1 else 0) - (1 if new - ucount[q] == 1 else 0)
         if change != 0:
             single2[index(rk2, uk[q] // (2 * n_states))] += change
-    return rk2, rn2, single2, k2, c2, s2, rs2, rq2, fresh > 0, fresh_pairs > 0
+    return rk2, rn2, single2, k2, c2, s2, rs2, rq2, n_e > len(ekey), n_r > len(rkey)
