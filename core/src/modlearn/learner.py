@@ -271,11 +271,12 @@ class ModularAgent:
                 added = self._added_in_trial = True
                 self._hand_over_held(selected)
                 self._hand_over_window(selected)
+        module = self.modules[selected]
         if self.learning:
-            self.modules[selected].pending.append(t)
-            self.modules[selected].planner.observe(t)
-        self._window.append((selected, len(self.modules[selected].pending) - 1))
-        self.modules[selected].steps_selected += 1
+            module.pending.append(t)
+            module.planner.observe(t)
+        self._window.append((selected, len(module.pending) - 1))
+        module.steps_selected += 1
         self.active = selected
         return StepResult(selected, added, decision.all_bad, np.array(decision.signal, dtype=float))
 
