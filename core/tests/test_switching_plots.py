@@ -84,6 +84,28 @@ def test_signal_rows_round_keep_widths_and_write_no_infinity():
     json.loads(json.dumps(rows, allow_nan=False))
 
 
+def _signal_rows_by_vstack(signals):
+    """signal_rows as it was before issue 19's last speed-up (np.vstack per run of equal widths)."""
+    rows, i = [], 0
+    while i < len(signals):
+        j = i + 1
+        while j < len(signals) and len(signals[j]) == len(signals[i]):
+            j += 1
+        m = np.round(np.vstack(signals[i:j]), 4)
+        ok = np.isfinite(m)
+        rows += m.tolist() if ok.all() else np.where(ok, m, None).tolist()
+        i = j
+    return rows
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=0, max_size=3)
+                .map(lambda v: np.array(v, dtype=float)), max_size=12))  # fmt: skip
+def test_signal_rows_are_those_of_vstack(signals):
+    got, want = signal_rows(signals), _signal_rows_by_vstack(signals)
+    assert json.dumps(got) == json.dumps(want)
+
+
 def test_plot_switching_writes_a_png_and_refuses_bad_ranges(toy_run, tmp_path):
     from modlearn.cli import app
 

@@ -89,10 +89,10 @@ def signal_rows(signals: list[np.ndarray]) -> list[list[float | None]]:
     rows: list[list[float | None]] = []
     i = 0
     while i < len(signals):  # runs of steps with the same number of modules (a module added mid-trial)
-        j = i + 1
-        while j < len(signals) and len(signals[j]) == len(signals[i]):
+        j, n = i + 1, len(signals[i])
+        while j < len(signals) and len(signals[j]) == n:
             j += 1
-        m = np.round(np.vstack(signals[i:j]), 4)
+        m = np.round(np.array(signals[i:j]), 4)  # the run's rows as one matrix (np.vstack's, built faster)
         ok = np.isfinite(m)
         rows += m.tolist() if ok.all() else np.where(ok, m, None).tolist()
         i = j
