@@ -59,3 +59,30 @@ def test_score_kernel_equals_the_python_formulas(n_states, n_actions, data, prio
             got, want = pred.score(t), score_oracle.score(pred, t)
             assert got == want, (t, got, want)
             assert all(type(x) is float for x in got)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    batches=st.lists(st.lists(st.tuples(st.integers(0, S - 1), st.integers(0, A - 1), st.integers(0, S - 1),
+                                        st.sampled_from([0.0, 1.0, -0.002, 0.5]), st.booleans()), min_size=1,
+                              max_size=20), min_size=1, max_size=3),
+    queries=st.lists(st.tuples(st.integers(0, S - 1), st.integers(0, A - 1), st.integers(0, S - 1),
+                               st.floats(-2.0, 2.0), st.booleans()), min_size=1, max_size=6),
+)  # fmt: skip
+def test_score_follows_the_tables_through_updates_and_loading(batches, queries):
+    """score() reads the tables as they are: after each update, and in a predictor loaded from
+    a file, it equals the four calls."""
+    import tempfile
+
+    pred = CountsPredictor(n_states=S, n_actions=A)
+    for batch in batches:
+        for q in queries:  # scored before the update too
+            pred.score(Transition(*q))
+        pred.update(*(np.array(col) for col in zip(*batch, strict=True)))
+        for q in queries:
+            assert pred.score(Transition(*q)) == Predictor.score(pred, Transition(*q))
+    with tempfile.TemporaryDirectory() as tmp:
+        pred.save(Path(tmp) / "m")
+        loaded = CountsPredictor.load(Path(tmp) / "m")
+    for q in queries:
+        assert loaded.score(Transition(*q)) == pred.score(Transition(*q))
