@@ -320,3 +320,20 @@ def test_trial_fit_s_one_pass_queries_are_its_lists(trials, min_trials, outcome_
             check()
         fit.end_trial(learn=True)
         check()
+
+
+@settings(max_examples=150, deadline=None)
+@given(rows=st.lists(st.tuples(st.floats(0.0, 1.0) | st.sampled_from([0.0, -0.0, 1.0]),
+                               st.floats(0.0, 1.0) | st.sampled_from([0.0, 1.0, 1.0 - 1e-13])),
+                     min_size=2, max_size=2))  # fmt: skip
+def test_the_fit_gate_s_change_probability_is_the_clipped_ratio(rows):
+    """With state_changes a change s -> s' enters the window as min(max(p / max(1 - stay, 1e-12), 0), 1)
+    (FitGate.step writes the clip as comparisons), sign of zero included."""
+    gate = FitGate(FitGate.Config(state_changes=True))
+    gate.add_module()
+    gate.add_module()
+    p, stay = (list(col) for col in zip(*rows, strict=True))
+    gate.step(gate_input(p, [9, 9], transition=Transition(1, 0, 2, 0.0, False), stay_prob=stay))
+    want = [min(max(pi / max(1.0 - si, 1e-12), 0.0), 1.0) for pi, si in rows]
+    got = gate._window.steps[-1][0]
+    assert [repr(x) for x in got] == [repr(x) for x in want]

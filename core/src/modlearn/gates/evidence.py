@@ -278,11 +278,10 @@ class TrialFit:
         out = []
         counts, known_llr = self._counts, self._known_llr
         for i, (p, v, mass, terms) in enumerate(zip(probs, visits, unseen, self._terms(), strict=True)):
-            cov, cov_w, unknown, base, known = terms
             n = counts[i]
             if v < mv:  # an unknown pair
                 n[0] += 1
-                out.append(unknown)
+                out.append(terms[2])
                 continue
             # a known pair's outcome is new when the module expects fewer than half an occurrence of it
             is_novel = p * (v + 1) < 0.5
@@ -296,6 +295,7 @@ class TrialFit:
                     continue
             n[0] += 1
             n[1] += 1
+            cov, cov_w, _unknown, base, known = terms
             # the module's measured rate of surprises where it is right, or the pair's own unseen
             # mass (Predictor.novelty) if higher
             nov = min(max(max(base, mass), 0.02), 0.6)

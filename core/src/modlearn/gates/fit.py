@@ -88,7 +88,10 @@ class FitGate(Gate):
         if not c.state_changes or t.next_state != t.state or t.terminal:
             if c.state_changes:  # p_i^t = P_i(s' | s, a) / (1 - P_i(s | s, a)), the probability of this change
                 stay = np.asarray(observation.stay_prob, dtype=float).tolist()
-                changed = [min(max(pi / max(1.0 - si, 1e-12), 0.0), 1.0) for pi, si in zip(p, stay, strict=True)]
+                changed = []
+                for pi, si in zip(p, stay, strict=True):
+                    x = pi / max(1.0 - si, 1e-12)
+                    changed.append(0.0 if x < 0.0 else 1.0 if x > 1.0 else x)  # min(max(x, 0.0), 1.0), NaN kept
             else:
                 changed = p
             mv = c.min_visits
