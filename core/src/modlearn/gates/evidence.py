@@ -298,7 +298,8 @@ class TrialFit:
             cov, cov_w, _unknown, base, known = terms
             # the module's measured rate of surprises where it is right, or the pair's own unseen
             # mass (Predictor.novelty) if higher
-            nov = min(max(max(base, mass), 0.02), 0.6)
+            nov = mass if mass > base else base  # min(max(max(base, mass), 0.02), 0.6), as comparisons
+            nov = 0.02 if nov < 0.02 else 0.6 if nov > 0.6 else nov
             if nov != base:
                 known = self._known_terms(cov, cov_w, nov)
             if is_novel:
@@ -318,7 +319,9 @@ class TrialFit:
             end = r * math.log(rho_w / rho) + (1 - r) * math.log((1 - rho_w) / (1 - rho))
             out[i] += end
             self._outcome_llr[i] = end
-        self.total = [a + b for a, b in zip(self.total, out, strict=True)]
+        total = self.total = list(self.total)
+        for i, x in enumerate(out):
+            total[i] += x
         return out
 
     def state_dict(self) -> dict[str, Any]:
