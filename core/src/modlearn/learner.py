@@ -19,7 +19,6 @@ import json
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from itertools import chain
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -245,10 +244,13 @@ class ModularAgent:
 
     def _score(self, t: Transition) -> GateInput:
         """Every module's view of the transition: one :meth:`Predictor.score` call per module."""
-        scores = [m.predictor.score(t) for m in self.modules]
-        # one array of the four fields' rows, each row contiguous (what a gate reads as a list)
-        fields = np.fromiter(chain.from_iterable(zip(*scores, strict=True)), float, 4 * len(scores)).reshape(4, -1)
-        return GateInput(transition=t, prob=fields[0], visits=fields[1], novelty=fields[2], stay_prob=fields[3])
+        scores: list[float] = []
+        for m in self.modules:
+            scores.extend(m.predictor.score(t))
+        # one float64 array, a row per module; the fields are its columns
+        fields = np.array(scores, dtype=float).reshape(-1, 4)
+        return GateInput(transition=t, prob=fields[:, 0], visits=fields[:, 1], novelty=fields[:, 2],
+                         stay_prob=fields[:, 3])  # fmt: skip
 
     def observe(self, state: int, action: int, next_state: int, reward: float, terminal: bool) -> StepResult:
         """Score the transition under every module, let the gate choose, store the experience."""
