@@ -164,6 +164,29 @@ class TrialFit:
         return [cusum + end > alarm and m
                 for cusum, end, m in zip(self.outcome_cusum, self._outcome_llr, self.mature(), strict=True)]  # fmt: skip
 
+    def shown_wrong(self, threshold: float) -> list[bool]:
+        """Modules this trial's own evidence has shown wrong: the LLR past ``threshold`` and the
+        known pairs agreeing (:meth:`condemned`), in one pass over the modules."""
+        mk = self.c.min_known
+        return [e > threshold and n[1] >= mk and k > 0
+                for e, n, k in zip(self.total, self._counts, self._known_llr, strict=True)]  # fmt: skip
+
+    def all_wrong(self, threshold: float) -> bool:
+        """``all(mature()) and all(wrong(threshold))`` (section 3.4's "all gating signals are
+        small"), without building the lists: the gate asks it at every step."""
+        c = self.c
+        if self.trials_selected and min(self.trials_selected) < c.min_trials:  # a young module: not all mature
+            return False
+        mk, alarm = c.min_known, c.outcome_alarm
+        for e, prev, n, k, cusum, end in zip(self.total, self._prev_leaned, self._counts, self._known_llr,
+                                             self.outcome_cusum, self._outcome_llr, strict=True):  # fmt: skip
+            # wrong(): the trial's fit (the LLR, the trial before leaning wrong, condemned()) or the
+            # outcome run (outcome_wrong(); every module is mature here)
+            fit_wrong = e > threshold and prev and n[1] >= mk and k > 0
+            if not fit_wrong and not (alarm is not None and cusum + end > alarm):
+                return False
+        return True
+
     def condemned(self) -> list[bool]:
         """Modules for which the known pairs of this trial themselves say "wrong" (see class doc)."""
         return [n[1] >= self.c.min_known and k > 0 for n, k in zip(self._counts, self._known_llr, strict=True)]
@@ -251,36 +274,40 @@ class TrialFit:
         step is one observation, so numpy's per-call cost would outweigh its work."""
         c = self.c
         mv = c.min_visits
-        # a known pair's outcome is new when the module expects fewer than half an occurrence of it
-        novel = [v >= mv and p * (v + 1) < 0.5 for p, v in zip(probs, visits, strict=True)]
-        recounted = False  # the same new transition again: no new evidence from the modules it surprises
-        if any(novel):
-            t = (int(tr.state), int(tr.action), int(tr.next_state))
-            recounted = t in self._novel_seen
-            self._novel_seen.add(t)
-        out = [0.0] * len(probs)
+        recounted = None  # the same new transition again: no new evidence from the modules it surprises
+        out = []
         counts, known_llr = self._counts, self._known_llr
-        for i, (v, is_novel, mass, terms) in enumerate(zip(visits, novel, unseen, self._terms(), strict=True)):
-            if recounted and is_novel:
-                continue
-            cov, cov_w, unknown, base, known = terms
+        for i, (p, v, mass, terms) in enumerate(zip(probs, visits, unseen, self._terms(), strict=True)):
             n = counts[i]
-            n[0] += 1
             if v < mv:  # an unknown pair
-                out[i] = unknown
+                n[0] += 1
+                out.append(terms[2])
                 continue
+            # a known pair's outcome is new when the module expects fewer than half an occurrence of it
+            is_novel = p * (v + 1) < 0.5
+            if is_novel:
+                if recounted is None:  # the first module it surprises looks the transition up
+                    t = (int(tr.state), int(tr.action), int(tr.next_state))
+                    recounted = t in self._novel_seen
+                    self._novel_seen.add(t)
+                if recounted:
+                    out.append(0.0)
+                    continue
+            n[0] += 1
             n[1] += 1
+            cov, cov_w, _unknown, base, known = terms
             # the module's measured rate of surprises where it is right, or the pair's own unseen
             # mass (Predictor.novelty) if higher
-            nov = min(max(max(base, mass), 0.02), 0.6)
+            nov = mass if mass > base else base  # min(max(max(base, mass), 0.02), 0.6), as comparisons
+            nov = 0.02 if nov < 0.02 else 0.6 if nov > 0.6 else nov
             if nov != base:
                 known = self._known_terms(cov, cov_w, nov)
             if is_novel:
                 n[2] += 1
-                out[i] = known[0]
+                out.append(known[0])
                 known_llr[i] += known[1]
             else:
-                out[i] = known[2]
+                out.append(known[2])
                 known_llr[i] += known[3]
         if tr.terminal and any(self._steps_selected):
             # how the trial ended, for the module that acted most in it: a module whose trials
@@ -292,7 +319,9 @@ class TrialFit:
             end = r * math.log(rho_w / rho) + (1 - r) * math.log((1 - rho_w) / (1 - rho))
             out[i] += end
             self._outcome_llr[i] = end
-        self.total = [a + b for a, b in zip(self.total, out, strict=True)]
+        total = self.total = list(self.total)
+        for i, x in enumerate(out):
+            total[i] += x
         return out
 
     def state_dict(self) -> dict[str, Any]:

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from numba import njit
 
 
@@ -76,3 +78,103 @@ def score(rkey, rn, rsingle, ekey, ecount, rsum, rsum2, n_states, n_actions, s, 
         ne = ecount[js] if js >= 0 else 0
     stay = smooth(ne, n, dirichlet, alpha, mass, mix, floor)
     return p, float(n), novelty, stay
+
+
+@njit(cache=True)
+def _rows(keys, new_keys):
+    """Where the sorted, unique ``new_keys`` go in the sorted table ``keys``: each one's row in
+    the merged table, whether ``keys`` has it already, and the merged table's length."""
+    u = len(new_keys)
+    at, found = np.empty(u, np.int64), np.empty(u, np.bool_)
+    fresh = 0
+    for q in range(u):
+        key = new_keys[q]
+        lo, hi = 0, len(keys)
+        while lo < hi:  # searchsorted's left side
+            mid = (lo + hi) >> 1
+            if keys[mid] < key:
+                lo = mid + 1
+            else:
+                hi = mid
+        found[q] = lo < len(keys) and keys[lo] == key
+        at[q] = lo + fresh  # the old rows before it and the new ones before it
+        if not found[q]:
+            fresh += 1
+    return at, found, len(keys) + fresh
+
+
+@njit(cache=True)
+def _grow(col, at, found, n, fill):
+    """A new column of length ``n``: ``col``'s rows, with ``fill[q]`` inserted at row ``at[q]`` for
+    each new key q (not ``found``); the old rows are copied in blocks."""
+    out = np.empty(n, col.dtype)
+    i = o = 0
+    for q in range(len(at)):
+        if not found[q]:
+            block = at[q] - o
+            out[o : o + block] = col[i : i + block]
+            i += block
+            o += block
+            out[o] = fill[q]
+            o += 1
+    out[o:] = col[i:]
+    return out
+
+
+@njit(cache=True)
+def add_batch(rkey, rn, rsingle, ekey, ecount, ersum, rsum, rsum2, pair, edge, r, n_states):
+    """Fold a batch of transitions (``pair`` = s*A+a, ``edge`` = its edge key, ``r`` its reward, in
+    arrival order) into the sorted tables; returns new arrays (rkey, rn, rsingle, ekey, ecount,
+    ersum, rsum, rsum2) and whether an edge or a pair was new. The tables passed are not modified
+    (a planning model handed out keeps viewing them).
+
+    The float sums keep their order: ``ersum`` adds each edge's batch sum (its rewards added in
+    arrival order from 0.0, as ``np.bincount`` adds them) to the old sum; ``rsum`` and ``rsum2``
+    add one transition at a time in arrival order (as ``np.add.at`` does)."""
+    m = len(edge)
+    uk = np.unique(edge)  # the batch's edges, sorted
+    u = len(uk)
+    at_u = np.empty(m, np.int64)  # each transition's edge among uk
+    ucount = np.zeros(u, np.int64)
+    usum = np.zeros(u, np.float64)
+    for t in range(m):
+        q = index(uk, edge[t])
+        at_u[t] = q
+        ucount[q] += 1
+        usum[q] += r[t]
+    # the edges: n(s,a,s',terminal) and the batch's reward sum add; a new edge is a new row
+    at, found, n_e = _rows(ekey, uk)
+    zeros = np.zeros(u, np.float64)
+    k2 = _grow(ekey, at, found, n_e, uk)
+    c2 = _grow(ecount, at, found, n_e, ucount)
+    s2 = _grow(ersum, at, found, n_e, usum)
+    rs2 = _grow(rsum, at, found, n_e, zeros)
+    rq2 = _grow(rsum2, at, found, n_e, zeros)
+    for q in range(u):
+        if found[q]:
+            c2[at[q]] += ucount[q]
+            s2[at[q]] += usum[q]
+    for t in range(m):  # the reward moments, one transition at a time in arrival order
+        j = at[at_u[t]]
+        rs2[j] += r[t]
+        rq2[j] += r[t] * r[t]
+    # the pairs: n(s, a) adds the batch's visits
+    up = np.unique(pair)
+    v = len(up)
+    pcount = np.zeros(v, np.int64)
+    for t in range(m):
+        pcount[index(up, pair[t])] += 1
+    pat, pfound, n_r = _rows(rkey, up)
+    rk2 = _grow(rkey, pat, pfound, n_r, up)
+    rn2 = _grow(rn, pat, pfound, n_r, pcount)
+    single2 = _grow(rsingle, pat, pfound, n_r, np.zeros(v, np.int64))
+    for q in range(v):
+        if pfound[q]:
+            rn2[pat[q]] += pcount[q]
+    # outcomes (s', terminal) seen exactly once, per pair (Good-Turing): in or out of the count
+    for q in range(u):
+        new = c2[at[q]]
+        change = (1 if new == 1 else 0) - (1 if new - ucount[q] == 1 else 0)
+        if change != 0:
+            single2[index(rk2, uk[q] // (2 * n_states))] += change
+    return rk2, rn2, single2, k2, c2, s2, rs2, rq2, n_e > len(ekey), n_r > len(rkey)
