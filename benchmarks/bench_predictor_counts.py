@@ -51,6 +51,12 @@ def trials(rng, n_trials: int, length: int = 200, n_local: int = 3):
 
 def main() -> None:
     rng = np.random.default_rng(0)
+    # load the compiled kernels (update, planning model, score) on a throwaway predictor first, so that
+    # the measured memory is the tables', not numba's
+    warm = CountsPredictor(CountsPredictor.Config(), n_states=S, n_actions=A, seed=1)
+    warm.update(*next(trials(np.random.default_rng(1), 1)))
+    warm.planning_model()
+    del warm
     gc.collect()
     tracemalloc.start()
     before = tracemalloc.get_traced_memory()[0]
