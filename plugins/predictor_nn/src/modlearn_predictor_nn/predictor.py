@@ -66,7 +66,7 @@ class NeuralPredictorConfig(ComponentConfig):
     epochs_per_update: float = Field(
         4.0, ge=0, description="gradient steps per training round = epochs * new transitions / batch_size, clipped"
     )
-    min_steps: int = Field(30, ge=0, description="least gradient steps per training round")
+    min_steps: int = Field(10, ge=0, description="least gradient steps per training round")
     max_steps: int = Field(100, ge=0, description="most gradient steps per training round")
     new_fraction: float = Field(
         0.25, ge=0, le=1, description="share of each mini-batch drawn from the transitions since the last round"
