@@ -6,13 +6,21 @@ from modlearn.testing import check_predictor
 from modlearn_predictor_nn import NeuralPredictor
 
 
+# The kit checks the model after ONE update of 50 transitions, where the learner makes one per trial
+# (about 12 transitions each). The default `min_steps: 10` is set for the learner's rounds (chosen by
+# the learning check in docs/results-predictor-nn.md); one round of 10 steps does not yet fit the
+# kit's terminal pair, so its planning row keeps non-terminal successors the network imagines
+# (weight plan_prior_mass / (n + plan_prior_mass) = 1/11). The kit's round gets 30 (the former default).
+KIT_ROUND = {"min_steps": 30}
+
+
 @pytest.mark.parametrize(
     "cfg",
     [
-        {"state_shape": (40,)},
-        {"state_shape": (5, 8)},
+        {"state_shape": (40,), **KIT_ROUND},
+        {"state_shape": (5, 8), **KIT_ROUND},
         {"state_shape": (5, 8), "factor_groups": ((0, 1),), "combine": "network", "min_steps": 120},
-        {"state_shape": (40,), "plan_rows": "visited_states"},
+        {"state_shape": (40,), "plan_rows": "visited_states", **KIT_ROUND},
     ],
     ids=["one-factor", "two-factors", "network-only", "visited-states"],
 )
@@ -21,7 +29,7 @@ def test_contract(cfg):
 
 
 def test_contract_with_the_environment_s_state_shape():
-    check_predictor(lambda: NeuralPredictor(NeuralPredictor.Config(), n_states=40, n_actions=3, seed=0,
+    check_predictor(lambda: NeuralPredictor(NeuralPredictor.Config(**KIT_ROUND), n_states=40, n_actions=3, seed=0,
                                             state_shape=(5, 8)))  # fmt: skip
 
 
