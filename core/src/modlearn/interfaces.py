@@ -243,11 +243,13 @@ def transition_batch(
     if not (len(a) == len(s2) == len(r) == len(t) == len(s)):
         raise ValueError(f"{owner}: state, action, next_state, reward, terminal differ in length")
     if len(s):
-        if s.min() < 0 or s.max() >= n_states or s2.min() < 0 or s2.max() >= n_states:
+        # one reduction per check: seen as unsigned, a negative int64 is above every range's end
+        if max(s.view(np.uint64).max(), s2.view(np.uint64).max()) >= n_states:
             raise ValueError(f"{owner}: a state is outside range({n_states})")
-        if a.min() < 0 or a.max() >= n_actions:
+        if a.view(np.uint64).max() >= n_actions:
             raise ValueError(f"{owner}: an action is outside range({n_actions})")
-        if not np.all(np.isfinite(r)):
+        # a sum is finite only if every term is (a finite sum that overflows is told apart by the full test)
+        if not np.isfinite(r.sum()) and not np.isfinite(r).all():
             raise ValueError(f"{owner}: rewards must be finite")
     return s, a, s2, r, t
 
