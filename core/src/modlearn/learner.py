@@ -20,7 +20,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -71,9 +71,8 @@ class Module:
         return True
 
 
-@dataclass(frozen=True)
-class StepResult:
-    """What :meth:`ModularAgent.observe` gives for one step."""
+class StepResult(NamedTuple):
+    """What :meth:`ModularAgent.observe` gives for one step (a named tuple: built every step)."""
 
     selected: int  #: the module that stores the step and acts next
     added_module: bool  #: a module was added at this step

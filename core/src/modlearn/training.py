@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import errno
 import hashlib
 import json
@@ -45,6 +46,7 @@ class Schedule:
         self.stages = list(stages)
         self.seed = seed
         self.bounds = np.cumsum([s.trials for s in self.stages])
+        self._ends = self.bounds.tolist()  # for stage_of: bisect on a list, a twentieth of np.searchsorted's call
         for i, st in enumerate(self.stages):
             names = st.choices if st.opponent == RANDOM and st.choices else (st.opponent,)
             for name in names:
@@ -60,7 +62,7 @@ class Schedule:
         return int(self.bounds[-1])
 
     def stage_of(self, trial: int) -> int:
-        return int(np.searchsorted(self.bounds, trial, side="right"))
+        return bisect.bisect_right(self._ends, trial)
 
     def opponent(self, trial: int) -> str:
         st = self.stages[self.stage_of(trial)]

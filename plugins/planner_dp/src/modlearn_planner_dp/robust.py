@@ -155,7 +155,9 @@ class RobustDPPlanner(DPPlanner):
                                              float(cfg.return_weight))  # fmt: skip
             weights.append(w)
             values.append(mean)
-        if weights:
+        if len(weights) == 1:  # one extra outcome (the usual case): a view, not np.stack's copy
+            self._solve(model, weights[0][None], values[0][None])
+        elif weights:
             self._solve(model, np.stack(weights), np.stack(values))
         else:
             self._solve(model)
