@@ -1,5 +1,6 @@
-"""transition_batch: its one-reduction-per-check tests decide as the plain ones did (the oracle
-below, the function before issue 19), with the same message."""
+"""transition_batch: its one-reduction-per-check tests (states and actions seen as unsigned)
+decide as the plain ones did (the oracle below, the function before issue 19), with the same
+message."""
 
 from __future__ import annotations
 

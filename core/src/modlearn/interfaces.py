@@ -248,8 +248,7 @@ def transition_batch(
             raise ValueError(f"{owner}: a state is outside range({n_states})")
         if a.view(np.uint64).max() >= n_actions:
             raise ValueError(f"{owner}: an action is outside range({n_actions})")
-        # a sum is finite only if every term is (a finite sum that overflows is told apart by the full test)
-        if not np.isfinite(r.sum()) and not np.isfinite(r).all():
+        if not np.isfinite(r).all():
             raise ValueError(f"{owner}: rewards must be finite")
     return s, a, s2, r, t
 
