@@ -246,10 +246,10 @@ class ModularAgent:
         scores: list[float] = []
         for m in self.modules:
             scores.extend(m.predictor.score(t))
-        # one float64 array, a row per module; the fields are its columns
+        # one float64 array, a row per module; the fields are its columns, given in GateInput's
+        # order (transition, prob, visits, novelty, stay_prob): positionally, a third cheaper
         fields = np.array(scores, dtype=float).reshape(-1, 4)
-        return GateInput(transition=t, prob=fields[:, 0], visits=fields[:, 1], novelty=fields[:, 2],
-                         stay_prob=fields[:, 3])  # fmt: skip
+        return GateInput(t, fields[:, 0], fields[:, 1], fields[:, 2], fields[:, 3])
 
     def observe(self, state: int, action: int, next_state: int, reward: float, terminal: bool) -> StepResult:
         """Score the transition under every module, let the gate choose, store the experience."""
