@@ -101,15 +101,24 @@ def signal_rows(signals: list[np.ndarray]) -> list[list[float | None]]:
     return rows
 
 
+def _flush_seconds(agent: ModularAgent) -> tuple[float, float]:
+    """The seconds all modules spent so far in model updates and in planning (:class:`Module.seconds`)."""
+    update = plan = 0.0
+    for m in agent.modules:
+        update += m.seconds["update"]
+        plan += m.seconds["plan"]
+    return update, plan
+
+
 def run_trial(
     env: Environment, agent: ModularAgent, trial: int, opponent: str, seed: int, *, max_steps: int | None = None
 ) -> dict[str, Any]:
     """One trial: reset with the schedule's opponent, act, observe, update at the end."""
     t0 = time.perf_counter()
     ep = rollout(env, agent, trial, opponent, derive_seed(seed, trial, 5), max_steps=max_steps)
-    before = {k: sum(m.seconds[k] for m in agent.modules) for k in ("update", "plan")}
+    before = _flush_seconds(agent)
     updated = agent.end_trial()
-    after = {k: sum(m.seconds[k] for m in agent.modules) for k in ("update", "plan")}
+    after = _flush_seconds(agent)
     return {
         "trial": trial,
         "opponent": opponent,
@@ -126,8 +135,8 @@ def run_trial(
             "total": round(time.perf_counter() - t0, 6),
             "simulation": round(ep.simulation_s, 6),
             "gating": round(ep.gating_s, 6),
-            "model_update": round(after["update"] - before["update"], 6),
-            "planning": round(after["plan"] - before["plan"], 6),
+            "model_update": round(after[0] - before[0], 6),
+            "planning": round(after[1] - before[1], 6),
         },
         "signals": signal_rows(ep.signals),  # per step, per module: the gate's signal
     }
