@@ -12,7 +12,7 @@ import yaml
 from conftest import TOY_CONFIG
 from modlearn.config import validate_config
 from modlearn.interfaces import GateDecision, GateInput, Outcome, Transition
-from modlearn.learner import ModularAgent, derive_seed, seeded_index
+from modlearn.learner import ModularAgent, derive_seed
 from modlearn.training import rollout, run_length, run_trial
 from toys import ToyEnv
 
@@ -288,19 +288,6 @@ def test_derive_seed_is_numpy_s_seed_sequence_word_for_word(parts):
     """derive_seed computes SeedSequence's hash in Python integers: the seed numpy would give."""
     want = int(np.random.SeedSequence(parts).generate_state(2, np.uint64)[0] >> np.uint64(1))
     assert derive_seed(*parts) == want
-
-
-@settings(max_examples=500, deadline=None)
-@given(st.one_of(st.integers(1, 9), st.integers(1, 2**32 - 1)), st.one_of(st.integers(0, 2**63), st.integers(0, 2**130)))
-def test_seeded_index_is_numpy_s_first_draw(n, seed):
-    """seeded_index computes PCG64 and numpy's bounded draw in Python integers: default_rng's integers(n)."""
-    assert seeded_index(n, seed) == int(np.random.default_rng(seed).integers(n))
-
-
-def test_seeded_index_refuses_an_empty_or_too_wide_range():
-    for n in (0, 2**32):
-        with pytest.raises(ValueError, match=f"seeded_index: n is {n}, not in 1..2\\*\\*32 - 1"):
-            seeded_index(n, 3)
 
 
 def test_derive_seed_refuses_a_negative_part():

@@ -84,8 +84,6 @@ class StepResult(NamedTuple):
 
 
 _MASK32 = 0xFFFFFFFF
-_MASK64 = (1 << 64) - 1
-_MASK128 = (1 << 128) - 1
 
 
 def _hash_constants(init: int, mult: int, n: int) -> list[int]:
@@ -98,16 +96,17 @@ def _hash_constants(init: int, mult: int, n: int) -> list[int]:
 #: numpy's SeedSequence hash constants (numpy/random/bit_generator.pyx: INIT_A, MULT_A for the
 #: entropy pool, INIT_B, MULT_B for the output), as the sequence each hash step uses
 _HASH_A = _hash_constants(0x43B0D7E5, 0x931E8875, 64)
-_HASH_B = _hash_constants(0x8B51F9DD, 0x58F38DED, 8)
+_HASH_B = _hash_constants(0x8B51F9DD, 0x58F38DED, 2)
 _MIX_L, _MIX_R = 0xCA01F9DD, 0x4973F715
-#: mix_entropy's every-pool-word-into-every-other step: (src, dst) in its order, with the two
-#: hash constants each one uses
-_CROSS = [(src, dst, _HASH_A[4 + k], _HASH_A[5 + k])
-          for k, (src, dst) in enumerate((i, j) for i in range(4) for j in range(4) if i != j)]  # fmt: skip
 
 
-def _seed_pool(parts: tuple[int, ...]) -> list[int]:
-    """SeedSequence(parts)'s entropy pool (four 32-bit words), computed word for word as numpy does."""
+def derive_seed(*parts: int) -> int:
+    """A 63-bit seed from integers (stable across runs and platforms): the first 64-bit word of
+    ``numpy.random.SeedSequence(parts).generate_state(2, np.uint64)``, shifted right by one.
+
+    Computed here in Python integers, word for word as numpy's SeedSequence does it (a pool of
+    four 32-bit words, mixed by its hash), which costs a tenth of building the SeedSequence; the
+    learner asks for a seed per module and trial. ``tests`` compare it with numpy's."""
     words = []  # each part as 32-bit words, least significant first (numpy's _int_to_uint32_array)
     for part in parts:
         n = int(part)
@@ -118,82 +117,33 @@ def _seed_pool(parts: tuple[int, ...]) -> list[int]:
         while n:
             words.append(n & _MASK32)
             n >>= 32
-    M, L, R = _MASK32, _MIX_L, _MIX_R
+    M = _MASK32
     H = _HASH_A if 16 + 4 * len(words) < len(_HASH_A) else _hash_constants(_HASH_A[0], 0x931E8875, 17 + 4 * len(words))
     # mix_entropy: hash each word into the pool, then every pool word into every other one, then
     # the words beyond the pool's four into each pool word; hashmix(v) = ((v ^ h_k) * h_k+1) ^ >> 16
-    pool = [0, 0, 0, 0]
+    pool = []
     for k in range(4):
         v = ((words[k] if k < len(words) else 0) ^ H[k]) * H[k + 1] & M
-        pool[k] = v ^ v >> 16
-    for src, dst, h0, h1 in _CROSS:
-        v = (pool[src] ^ h0) * h1 & M
-        mixed = (L * pool[dst] - R * (v ^ v >> 16)) & M
-        pool[dst] = mixed ^ mixed >> 16
-    k = 16
+        pool.append(v ^ v >> 16)
+    k = 4
+    for src in range(4):
+        for dst in range(4):
+            if src != dst:
+                v = (pool[src] ^ H[k]) * H[k + 1] & M
+                k += 1
+                mixed = (_MIX_L * pool[dst] - _MIX_R * (v ^ v >> 16)) & M
+                pool[dst] = mixed ^ mixed >> 16
     for w in words[4:]:
         for dst in range(4):
             v = (w ^ H[k]) * H[k + 1] & M
             k += 1
-            mixed = (L * pool[dst] - R * (v ^ v >> 16)) & M
+            mixed = (_MIX_L * pool[dst] - _MIX_R * (v ^ v >> 16)) & M
             pool[dst] = mixed ^ mixed >> 16
-    return pool
-
-
-def _seed_words64(pool: list[int], n: int) -> list[int]:
-    """SeedSequence's ``generate_state(n, np.uint64)`` from its pool: 2n 32-bit output words,
-    paired little-endian."""
-    out32 = []
-    for i in range(2 * n):
-        v = (pool[i % 4] ^ _HASH_B[i]) * _HASH_B[i + 1] & _MASK32
-        out32.append(v ^ v >> 16)
-    return [out32[2 * i] | out32[2 * i + 1] << 32 for i in range(n)]
-
-
-def derive_seed(*parts: int) -> int:
-    """A 63-bit seed from integers (stable across runs and platforms): the first 64-bit word of
-    ``numpy.random.SeedSequence(parts).generate_state(2, np.uint64)``, shifted right by one.
-
-    Computed here in Python integers, word for word as numpy's SeedSequence does it (a pool of
-    four 32-bit words, mixed by its hash), which costs a tenth of building the SeedSequence; the
-    learner asks for a seed per module and trial. ``tests`` compare it with numpy's."""
-    return _seed_words64(_seed_pool(parts), 1)[0] >> 1
-
-
-#: PCG64's multiplier (numpy/random/src/pcg64/pcg64.h: PCG_DEFAULT_MULTIPLIER_128)
-_PCG_MULT = 0x2360ED051FC65DA44385DF649FCCF645
-
-
-def seeded_index(n: int, seed: int) -> int:
-    """``int(numpy.random.default_rng(seed).integers(n))`` for 1 <= n < 2**32, without building
-    the generator: PCG64 (XSL-RR) seeded from SeedSequence(seed), and the draw numpy makes from
-    its 32-bit outputs (Lemire's bounded integers, numpy's ``buffered_bounded_lemire_uint32``).
-    ``tests`` compare it with numpy's."""
-    if not 1 <= n < 1 << 32:
-        raise ValueError(f"seeded_index: n is {n}, not in 1..2**32 - 1")
-    if n == 1:
-        return 0  # numpy draws nothing for a range of one
-    s_hi, s_lo, i_hi, i_lo = _seed_words64(_seed_pool((seed,)), 4)
-    inc = ((i_hi << 64 | i_lo) << 1 | 1) & _MASK128  # pcg_setseq_128_srandom_r
-    state = (inc + (s_hi << 64 | s_lo)) * _PCG_MULT + inc & _MASK128  # state 0, a step, + the seed, a step
-    halves: list[int] = []  # PCG64's next_uint32: the low half of a 64-bit output, then its high half
-
-    def next32() -> int:
-        nonlocal state
-        if not halves:
-            state = (state * _PCG_MULT + inc) & _MASK128
-            rot = state >> 122
-            x = ((state >> 64) ^ state) & _MASK64
-            x = (x >> rot | x << (64 - rot)) & _MASK64
-            halves.extend((x >> 32, x & _MASK32))
-        return halves.pop()
-
-    m = next32() * n
-    if (m & _MASK32) < n:
-        threshold = (_MASK32 - (n - 1)) % n
-        while (m & _MASK32) < threshold:
-            m = next32() * n
-    return m >> 32
+    # generate_state: the first two 32-bit output words make the 64-bit word (little-endian)
+    B = _HASH_B
+    lo = (pool[0] ^ B[0]) * B[1] & M
+    hi = (pool[1] ^ B[1]) * B[2] & M
+    return ((lo ^ lo >> 16) | (hi ^ hi >> 16) << 32) >> 1
 
 
 class ModularAgent:

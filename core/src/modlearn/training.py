@@ -25,7 +25,7 @@ from modlearn import provenance
 from modlearn.config import RANDOM, ConfigError, loggers_ready, validate_config
 from modlearn.interfaces import Environment
 from modlearn.io import atomic_write, file_sha256
-from modlearn.learner import AGENT_FILE, CHECKPOINT_VERSION, ModularAgent, derive_seed, seeded_index
+from modlearn.learner import AGENT_FILE, CHECKPOINT_VERSION, ModularAgent, derive_seed
 from modlearn.logs import RunLog, log
 from modlearn.plugins import Plugins, get_plugins
 from modlearn.rollout import rollout
@@ -69,8 +69,8 @@ class Schedule:
         if st.opponent != RANDOM:
             return st.opponent
         choices = st.choices or self.policies
-        # np.random.default_rng(derive_seed(seed, trial, 7)).integers(len(choices)), without the generator
-        return str(choices[seeded_index(len(choices), derive_seed(self.seed, trial, 7))])
+        rng = np.random.default_rng(derive_seed(self.seed, trial, 7))
+        return str(choices[int(rng.integers(len(choices)))])
 
 
 def run_length(seq: list[int]) -> list[list[int]]:
