@@ -20,7 +20,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -71,9 +71,8 @@ class Module:
         return True
 
 
-@dataclass(frozen=True)
-class StepResult:
-    """What :meth:`ModularAgent.observe` gives for one step."""
+class StepResult(NamedTuple):
+    """What :meth:`ModularAgent.observe` gives for one step (a named tuple: built every step)."""
 
     selected: int  #: the module that stores the step and acts next
     added_module: bool  #: a module was added at this step
@@ -247,10 +246,10 @@ class ModularAgent:
         scores: list[float] = []
         for m in self.modules:
             scores.extend(m.predictor.score(t))
-        # one float64 array, a row per module; the fields are its columns
+        # one float64 array, a row per module; the fields are its columns, given in GateInput's
+        # order (transition, prob, visits, novelty, stay_prob): positionally, a third cheaper
         fields = np.array(scores, dtype=float).reshape(-1, 4)
-        return GateInput(transition=t, prob=fields[:, 0], visits=fields[:, 1], novelty=fields[:, 2],
-                         stay_prob=fields[:, 3])  # fmt: skip
+        return GateInput(t, fields[:, 0], fields[:, 1], fields[:, 2], fields[:, 3])
 
     def observe(self, state: int, action: int, next_state: int, reward: float, terminal: bool) -> StepResult:
         """Score the transition under every module, let the gate choose, store the experience."""
