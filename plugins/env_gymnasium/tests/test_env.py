@@ -322,3 +322,20 @@ def test_modlearn_replay_draws_a_gymnasium_run(tmp_path):
     from modlearn.replay import BAND
 
     assert {np.asarray(f).shape[:2] for f in frames} == {(-(-(320 + BAND) // 16) * 16, 320)}  # picture, band, padding
+
+
+def test_a_renderer_that_fails_is_named_with_its_context(monkeypatch):
+    env = GymnasiumEnv(corners())
+    assert env.record_frames(lambda frame: None) == 4.0
+    for drawing in env._drawing.values():
+        monkeypatch.setattr(drawing, "render", lambda: (_ for _ in ()).throw(ImportError("no module named 'pygame'")))
+    with pytest.raises(ValueError, match=re.escape("environment.contexts.west (FrozenLake-v1): render() failed: "
+                                                   "ImportError: no module named 'pygame' (pictures of the toy-text "
+                                                   "tasks need pygame: pip install 'modlearn-env_gymnasium[video]')")):
+        env.reset(seed=0, options={"opponent_policy": "west"})
+    for drawing in env._drawing.values():
+        monkeypatch.setattr(drawing, "render", lambda: np.zeros((4, 4), np.uint8))
+    with pytest.raises(ValueError, match=re.escape("environment.contexts.east (FrozenLake-v1): render() gave an array "
+                                                   "of shape (4, 4) and dtype uint8, not an H x W x 3 uint8 picture")):
+        env.reset(seed=0, options={"opponent_policy": "east"})
+    env.close()
