@@ -38,6 +38,9 @@ SetOption = Annotated[
 
 ExecutorOption = Annotated[str, typer.Option(help="local or ray (RAY_ADDRESS or --ray-address)")]
 RayAddressOption = Annotated[str | None, typer.Option("--ray-address", help="the Ray cluster of --executor ray")]
+RerunOption = Annotated[
+    bool, typer.Option("--force", help="OUT holds runs of another config: set them aside and run them again")
+]
 
 OpponentOption = Annotated[
     list[str] | None,

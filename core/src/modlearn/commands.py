@@ -22,6 +22,7 @@ from modlearn.cli_common import (
     OpponentOption,
     ProgressReport,
     RayAddressOption,
+    RerunOption,
     SetOption,
     err,
     fail,
@@ -385,9 +386,7 @@ def fig7_command(
     executor: ExecutorOption = "local",
     ray_address: RayAddressOption = None,
     set_: SetOption = None,
-    force: Annotated[
-        bool, typer.Option("--force", help="OUT holds runs of another config: set them aside and run them again")
-    ] = False,
+    force: RerunOption = False,
 ) -> None:
     """The paper's Fig. 7: multi-module vs monolithic, with and without the schedule, plus the oracle.
 
@@ -539,9 +538,7 @@ def novel_command(
     executor: ExecutorOption = "local",
     ray_address: RayAddressOption = None,
     set_: SetOption = None,
-    force: Annotated[
-        bool, typer.Option("--force", help="OUT holds runs of another config: set them aside and run them again")
-    ] = False,
+    force: RerunOption = False,
 ) -> None:
     """K opponents and a novel one: each known opponent alone in turn, then random among them, then
     random among them and a novel one; when the novel one got a module, the adjusted Rand index of
