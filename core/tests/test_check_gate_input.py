@@ -1,8 +1,6 @@
 """check_gate gives a gate what the learner gives it: every field of every GateInput set, one
 entry per module in each array, and ground truth only through observe_truth."""
 
-from dataclasses import fields
-
 import numpy as np
 from modlearn import GateInput, Transition
 from modlearn.gates import PaperGate
@@ -25,7 +23,7 @@ def test_every_step_gets_every_field_of_gate_input():
     Recording.inputs, Recording.truths = [], []
     check_gate(lambda: Recording(PaperGate.Config(window=10, min_trials=0)))
     assert Recording.inputs and Recording.truths
-    names = [f.name for f in fields(GateInput)]
+    names = list(GateInput._fields)
     assert names == ["transition", "prob", "visits", "novelty", "stay_prob"]
     for n, x in Recording.inputs:
         assert isinstance(x, GateInput) and all(getattr(x, name) is not None for name in names)

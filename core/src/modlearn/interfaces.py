@@ -394,10 +394,10 @@ class Planner(Component, ABC):
             raise ValueError(f"arrays {sorted(state)}: this planner keeps no state (its state_dict() is None)")
 
 
-@dataclass(frozen=True)
-class GateInput:
-    """What a gate sees at one step: the transition just observed and, per module i (arrays of
-    length ``n_modules``), module i's view of it. Every field is always set.
+class GateInput(NamedTuple):
+    """What a gate sees at one step: the transition just observed and, per module i (float64
+    arrays of length ``n_modules``), module i's view of it. Every field is always set. A named
+    tuple (made at every step, as :class:`Transition` and :class:`Score`).
 
     * ``prob[i]``: P_i(s', terminal, reward | s, a) of the transition (:meth:`Predictor.transition_prob`);
     * ``visits[i]``: module i's evidence for (s, a) (0 = never seen, :meth:`Predictor.visits`);
@@ -417,10 +417,10 @@ class GateInput:
     stay_prob: np.ndarray
 
 
-@dataclass(frozen=True)
-class GateDecision:
+class GateDecision(NamedTuple):
     """A gate's answer: the selected module, whether every module predicts badly (a new module
-    should be added, section 3.4), and the per-module gating signals for logs."""
+    should be added, section 3.4), and the per-module gating signals for logs (a named tuple:
+    made at every step)."""
 
     selected: int
     all_bad: bool

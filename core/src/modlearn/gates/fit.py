@@ -81,15 +81,14 @@ class FitGate(Gate):
 
     def step(self, observation: GateInput) -> GateDecision:
         c = self.config
-        p = np.asarray(observation.prob, dtype=float).tolist()
-        visits = np.asarray(observation.visits, dtype=float).tolist()
-        t = observation.transition
+        t, prob, visit_counts, unseen, stay_prob = observation  # float64 arrays, one entry per module
+        p = prob.tolist()
+        visits = visit_counts.tolist()
         window = self._window
         if not c.state_changes or t.next_state != t.state or t.terminal:
             if c.state_changes:  # p_i^t = P_i(s' | s, a) / (1 - P_i(s | s, a)), the probability of this change
-                stay = np.asarray(observation.stay_prob, dtype=float).tolist()
                 changed = []
-                for pi, si in zip(p, stay, strict=True):
+                for pi, si in zip(p, stay_prob.tolist(), strict=True):
                     x = pi / max(1.0 - si, 1e-12)
                     changed.append(0.0 if x < 0.0 else 1.0 if x > 1.0 else x)  # min(max(x, 0.0), 1.0), NaN kept
             else:
@@ -107,7 +106,7 @@ class FitGate(Gate):
         else:
             self.selected = window.select(log_g, self.selected)
         fit.note_selected(self.selected)
-        fit.step_llr(t, p, visits, np.asarray(observation.novelty, dtype=float).tolist())
+        fit.step_llr(t, p, visits, unseen.tolist())
         all_bad = fit.all_wrong(alarm)  # every module mature and wrong (section 3.4)
         self._alarmed |= all_bad
         return GateDecision(self.selected, all_bad, np.array(log_g))
