@@ -195,6 +195,20 @@ def test_run_trial_is_the_rollout_plus_the_trial_s_end(toy_registry):
     assert agents[1].end_trial() == rec["updated_modules"]
 
 
+def test_rollout_reports_each_step_once_and_acts_as_without_it(toy_registry):
+    cfg = _toy_cfg(toy_registry)
+    agents = [ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=cfg.seed) for _ in range(2)]
+    envs = [ToyEnv(ToyEnv.Config(length=6)) for _ in range(2)]
+    steps = []
+    plain = rollout(envs[0], agents[0], 0, "push", 7, max_steps=5)
+    seen = rollout(envs[1], agents[1], 0, "push", 7, max_steps=5, on_step=steps.append)
+    assert (seen.steps, seen.selected, seen.detail, seen.reward) == (plain.steps, plain.selected, plain.detail,
+                                                                     plain.reward)  # fmt: skip
+    assert len(steps) == seen.steps and [s.ended for s in steps] == [False] * (seen.steps - 1) + [True]
+    assert [s.result.selected for s in steps] == seen.selected
+    assert all(0 <= s.action < 2 and "outcome" in s.info for s in steps)
+
+
 def _trained_toy_agent(registry):
     cfg = _toy_cfg(registry)
     agent = ModularAgent(cfg.agent, registry, n_states=6, n_actions=2, seed=0)

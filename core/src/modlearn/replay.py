@@ -24,6 +24,7 @@ import numpy as np
 if TYPE_CHECKING:
     from modlearn.learner import ModularAgent
     from modlearn.plugins import Plugins
+    from modlearn.rollout import Step
 
 #: the files a replay writes
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -160,6 +161,7 @@ def replay(
     "frames", "selected"}]}`` (``selected``: the modules that acted, in order of first use)."""
     from modlearn.learner import derive_seed
     from modlearn.plugins import get_plugins
+    from modlearn.rollout import rollout
     from modlearn.training import CONFIG, build, load_run_config, read_checkpoint
 
     run_dir, out = Path(run_dir), check_video_path(out)
@@ -187,10 +189,15 @@ def replay(
         agent.freeze()
         plan = [(policy, t) for policy in (dict.fromkeys(opponents) if opponents else policies) for t in range(trials)]
         records = []
+        recorded = _Recorded(env, agent, overlay, writer, pending)
         try:
             for n, (policy, t) in enumerate(plan, 1):
-                records.append(_trial(env, agent, overlay, writer, pending, policy, t, f"trial {n}/{len(plan)}",
-                                      derive_seed(EVAL_SEED, t), explore))  # fmt: skip
+                # trial t against a policy: evaluation's trial t (modlearn.training.evaluate)
+                recorded.start(f"trial {n}/{len(plan)}  opponent {policy}  {'exploring' if explore else 'greedy'}")
+                ep = rollout(recorded, agent, EVAL_SEED + t, policy, derive_seed(EVAL_SEED, t), explore=explore,
+                             on_step=recorded.observed)  # fmt: skip
+                records.append({"trial": t, "opponent": policy, "outcome": ep.detail, "steps": ep.steps,
+                                "frames": recorded.frames, "selected": recorded.used})  # fmt: skip
                 if on_trial is not None:
                     on_trial(records[-1])
         finally:
@@ -201,40 +208,51 @@ def replay(
     return {"out": str(out), "frames": writer.frames, "fps": fps, "trials": records}
 
 
-def _trial(env: Any, agent: ModularAgent, overlay: Overlay, writer: VideoWriter,
-           pending: list[np.ndarray], policy: str, t: int, title: str, reset_seed: int,
-           explore: bool) -> dict[str, Any]:  # fmt: skip
-    """One trial, as :func:`modlearn.rollout.rollout` plays it, its frames written with the band."""
-    pending.clear()
-    state, info = env.reset(seed=reset_seed, options={"opponent_policy": policy})
-    agent.begin_trial(EVAL_SEED + t, policy)
-    head = f"{title}  opponent {policy}  {'exploring' if explore else 'greedy'}"
-    signal: np.ndarray | None = None
-    module, frames, steps, used = agent.active, 0, 0, [agent.active]
+class _Recorded:
+    """The environment as :func:`~modlearn.rollout.rollout` steps it in a replay: each reset's and
+    step's frames (``pending``, filled by ``record_frames``) are written with their band as soon
+    as the call returns, before the agent observes the step, so the band names the module that
+    chose the action and the signal that chose it."""
 
-    def flush(action_line: str, outcome: str | None = None) -> None:
-        nonlocal frames
-        for frame in pending:
-            frames += 1
-            lines = [f"{head}  frame {frames}" + (f"  -> {outcome}" if outcome else ""),
-                     f"module {module} of {agent.n_modules}  {action_line}"]  # fmt: skip
-            writer.append(overlay(frame, lines, signal, module))
-        pending.clear()
+    def __init__(self, env: Any, agent: ModularAgent, overlay: Overlay, writer: VideoWriter,
+                 pending: list[np.ndarray]) -> None:  # fmt: skip
+        self.env, self.agent, self.overlay, self.writer, self.pending = env, agent, overlay, writer, pending
+        self.head = ""
+        self.frames = 0
+        self.signal: np.ndarray | None = None
+        self.used: list[int] = []
+        self.pending_reset = False
 
-    flush("before the first action")
-    while True:
-        action = agent.act(state, explore=explore)
-        nxt, reward, terminated, truncated, info = env.step(action)
-        steps += 1
+    def start(self, head: str) -> None:
+        self.head, self.frames, self.signal, self.used = head, 0, None, []
+        self.pending.clear()
+
+    def _flush(self, action_line: str, outcome: str | None = None) -> None:
+        module = self.agent.active
+        if module not in self.used:
+            self.used.append(module)
+        for frame in self.pending:
+            self.frames += 1
+            lines = [f"{self.head}  frame {self.frames}" + (f"  -> {outcome}" if outcome else ""),
+                     f"module {module} of {self.agent.n_modules}  {action_line}"]  # fmt: skip
+            self.writer.append(self.overlay(frame, lines, self.signal, module))
+        self.pending.clear()
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[int, dict[str, Any]]:
+        out = self.env.reset(seed=seed, options=options)
+        self.pending_reset = True  # drawn once the agent began the trial (its module is known then)
+        return out
+
+    def step(self, action: int) -> tuple[int, float, bool, bool, dict[str, Any]]:
+        if self.pending_reset:
+            self._flush("before the first action")
+            self.pending_reset = False
+        nxt, reward, terminated, truncated, info = out = self.env.step(action)
         ended = terminated or truncated
-        outcome = str(info.get("outcome_detail") or info["outcome"].name.lower()) if ended else None
-        flush(_action_text(env, action), outcome)
-        res = agent.observe(state, action, nxt, reward, terminated)
-        signal = res.signal
-        module = res.selected
-        if module not in used:
-            used.append(module)
-        state = nxt
-        if ended:
-            return {"trial": t, "opponent": policy, "outcome": outcome, "steps": steps, "frames": frames,
-                    "selected": used}  # fmt: skip
+        self._flush(_action_text(self.env, action),
+                    str(info.get("outcome_detail") or info["outcome"].name.lower()) if ended else None)  # fmt: skip
+        return out
+
+    def observed(self, step: Step) -> None:
+        """``rollout``'s ``on_step``: the signal the next step's band shows."""
+        self.signal = step.result.signal

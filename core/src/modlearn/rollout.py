@@ -5,12 +5,13 @@ deploy loop (:mod:`modlearn.deploy`) a robot presented as one (:class:`modlearn.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 from modlearn.interfaces import Outcome
 
 if TYPE_CHECKING:
-    from modlearn.learner import ModularAgent
+    from modlearn.learner import ModularAgent, StepResult
 
 
 class Stepper(Protocol):
@@ -39,14 +40,24 @@ class Episode(NamedTuple):
     signals: list[Any]  #: the gate's signal at each step (:attr:`~modlearn.learner.StepResult.signal`)
 
 
+class Step(NamedTuple):
+    """One step of a :func:`rollout`, as its ``on_step`` gets it (after the agent observed it)."""
+
+    action: int
+    result: StepResult  #: what the agent's observe gave (the module selected next, the gate's signal)
+    info: dict[str, Any]  #: the environment's
+    ended: bool  #: the trial ended with this step
+
+
 def rollout(
     env: Stepper, agent: ModularAgent, trial: int, opponent: str | None, reset_seed: int, *,
-    explore: bool = True, max_steps: int | None = None,
+    explore: bool = True, max_steps: int | None = None, on_step: Callable[[Step], None] | None = None,
 ) -> Episode:  # fmt: skip
     """One trial of ``agent`` in ``env``: reset with the opponent, then act, step and observe
     until the trial ends (or ``max_steps``, a truncation). The caller ends the trial
     (:meth:`ModularAgent.end_trial`) if the agent learns. An exception from ``env.step`` ends
-    it at once, unobserved."""
+    it at once, unobserved. ``on_step`` is called with each :class:`Step` (not timed: its
+    seconds are in neither ``simulation_s`` nor ``gating_s``)."""
     t0 = time.perf_counter()
     state, info = env.reset(seed=reset_seed, options={"opponent_policy": opponent})
     sim_time = time.perf_counter() - t0
@@ -72,6 +83,8 @@ def rollout(
         signals.append(res.signal)
         total_reward += float(reward)
         state = nxt
+        if on_step is not None:
+            on_step(Step(action, res, info, terminated or truncated))
         if terminated or truncated:
             outcome = reported = Outcome(info["outcome"])
             if not terminated and reported is Outcome.NONE:  # cut short by max_steps
