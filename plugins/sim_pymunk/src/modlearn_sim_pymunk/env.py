@@ -93,7 +93,7 @@ class PassingEnv(Environment, gym.Env):
     def __init__(self, config: PassingConfig | None = None, *, render_mode: str | None = None,
                  **overrides: Any) -> None:  # fmt: skip
         if config is None:
-            config = PassingConfig(**overrides)
+            config = self.Config(**overrides)
         elif overrides:
             config = type(config).model_validate({**config.model_dump(), **overrides})
         super().__init__(config)

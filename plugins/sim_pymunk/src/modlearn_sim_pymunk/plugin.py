@@ -13,6 +13,7 @@ from modlearn import hookimpl
 from modlearn_sim_pymunk.env import PassingEnv
 from modlearn_sim_pymunk.hil import SimCameraPerception, SimPerception
 from modlearn_sim_pymunk.opponents import BUILTIN_POLICIES
+from modlearn_sim_pymunk.ranged import RangedPassingEnv
 
 if TYPE_CHECKING:
     import typer
@@ -22,6 +23,7 @@ if TYPE_CHECKING:
 @hookimpl
 def modlearn_register_components(registry: Registry) -> None:
     registry.add(PassingEnv)
+    registry.add(RangedPassingEnv)
     registry.add(SimPerception)
     registry.add(SimCameraPerception)
     for name, cls in BUILTIN_POLICIES.items():
