@@ -98,9 +98,10 @@ def test_rc_override_message_fields(rig):
     run(d, VEL, 5)
     m = v.last_motion("RC_CHANNELS_OVERRIDE")
     assert (m["target_system"], m["target_component"]) == (1, 1)
-    assert m["chan3_raw"] == 1600  # throttle 0.3 / 1.2 of 400
-    assert m["chan4_raw"] == round(1500 + 0.2 / 1.2 * 400)  # lateral right
-    assert m["chan1_raw"] == round(1500 - 0.5 / 3.0 * 400)  # steering left (counter-clockwise)
+    # ArduPilot's control_in (pwm_to_angle_dz_trim, C++ integer division), hand-computed:
+    assert m["chan3_raw"] == 1623  # throttle 25 %: 100 * (1623 - 1530) / 370 = 25.1 -> 25 (1622: 24)
+    assert m["chan4_raw"] == 1568  # lateral right 0.2 / 1.2 = 16.7 %: 100 * 68 / 400 = 17 (1567: 16)
+    assert m["chan1_raw"] == 1408  # steering left -750 cd: 4500 * (1408 - 1470) / 370 = -754 (1409: -741)
     assert m["chan2_raw"] == 0xFFFF
 
 

@@ -22,22 +22,80 @@ def test_position_target_is_body_velocity_and_yaw_rate():
 
 
 def test_rc_override_channels():
-    rc = RcOverrideConfig()  # throttle 3, lateral 4, steering 1; 1100/1500/1900; 1.2 m/s, 3 rad/s
+    rc = RcOverrideConfig()  # throttle 3, lateral 4, steering 1; 1100/1500/1900; DZ 30/0/30; 1.2 m/s, 3 rad/s
     ch = p.rc_override_channels(0.6, 0.3, -1.5, rc)
     assert len(ch) == 18
-    assert ch[2] == 1700  # throttle: +half
-    assert ch[3] == 1400  # lateral: 0.3 m/s left = a quarter to the left
-    assert ch[0] == 1700  # steering: clockwise (right) half
+    assert ch[2] == 1715  # throttle +50 %: trim + DZ + 0.5 * (1900 - 1530) = 1530 + 185
+    assert ch[3] == 1400  # lateral 0.3 m/s left = 25 % to the left, no dead zone: 1500 - 0.25 * 400
+    assert ch[0] == 1715  # steering clockwise (right) half: +2250 cd = 1530 + 185
     assert ch[1] == ch[4] == ch[7] == 0xFFFF and ch[8:] == [0] * 10
     vx, vy, w = p.rc_body_velocity(ch, rc)
     assert (vx, vy, w) == pytest.approx((0.6, 0.3, -1.5))
-    # saturation at full stick, reversal, and release
+    # saturation at full stick, zero at the trim exactly, reversal, and release
     assert p.rc_override_channels(9.0, 0, 0, rc)[2] == 1900
     assert p.rc_override_channels(-9.0, 0, 0, rc)[2] == 1100
+    assert p.rc_override_channels(0.0, 0.0, 0.0, rc)[:4] == [1500, 0xFFFF, 1500, 1500]
     rev = RcOverrideConfig(reverse_throttle=True)
-    assert p.rc_override_channels(0.6, 0, 0, rev)[2] == 1300
+    assert p.rc_override_channels(0.6, 0, 0, rev)[2] == 1285  # 1470 - 185: RC3_REVERSED reads it as +50 %
     rel = p.rc_release_channels(rc)
     assert rel[0] == rel[2] == rel[3] == 0 and rel[1] == 0xFFFF
+
+
+def test_control_in_is_ardupilots_pwm_to_angle_dz_trim():
+    """Hand-computed from RC_Channel::pwm_to_angle_dz_trim (trim 1500, min 1100, max 1900; C++
+    int32 division truncates toward zero)."""
+    rc = RcOverrideConfig()
+    cases = [  # (pwm, dz, high_in, control_in)
+        (1600, 30, 100, 18),  # 100 * (1600 - 1530) / 370 = 18.9
+        (1400, 30, 100, -18),  # 100 * (1400 - 1470) / 370 = -18.9, toward zero
+        (1520, 30, 100, 0), (1480, 30, 100, 0), (1530, 30, 100, 0),  # inside / on the dead zone's edge
+        (1531, 30, 4500, 12),  # 4500 * 1 / 370 = 12.2
+        (1600, 30, 4500, 851),  # 4500 * 70 / 370 = 851.4
+        (1600, 0, 100, 25),  # no dead zone: 100 * 100 / 400
+        (1900, 30, 4500, 4500), (1100, 30, 4500, -4500), (2100, 30, 100, 100), (900, 30, 100, -100),  # clipped
+    ]  # fmt: skip
+    for pwm, dz, high, want in cases:
+        assert p.rc_control_in(pwm, rc, dz, high) == want, (pwm, dz, high)
+    assert p.rc_control_in(1600, rc, 30, 100, reversed_=True) == -18  # RCn_REVERSED
+
+
+def test_encoder_hits_the_control_in_through_the_dead_zone():
+    rc = RcOverrideConfig()
+    # 25 % throttle: 92.5 us past the edge; 1622 would read 24 (100 * 92 / 370 = 24.9), 1623 reads 25
+    assert p.rc_override_channels(0.3, 0, 0, rc)[2] == 1623
+    assert p.rc_override_channels(0.01, 0, 0, rc)[2] == 1534  # 0.83 % -> 1 %: 100 * 4 / 370 = 1.08
+    assert p.rc_override_channels(0.005, 0, 0, rc)[2] == 1500  # 0.42 % rounds to 0: the trim
+    # a vehicle without a dead zone: the plain linear map
+    assert p.rc_override_channels(0.6, 0, 0, RcOverrideConfig(throttle_dz=0))[2] == 1700
+
+
+@pytest.mark.parametrize("steer_type, steering", [(0, 1715), (2, 1715), (3, 1285)])
+def test_steering_is_sent_negated_while_reversing_unless_pilot_steer_type_3(steer_type, steering):
+    """vx -0.6 m/s, omega +1.5 rad/s (counter-clockwise, steering -2250 cd). ArduPilot
+    (Rover/mode.cpp Mode::get_pilot_input) with PILOT_STEER_TYPE 0/2 reads the steering negated
+    while the throttle control_in is negative, so the drive sends +2250 cd (1715) to get -2250."""
+    rc = RcOverrideConfig(pilot_steer_type=steer_type)
+    ch = p.rc_override_channels(-0.6, 0, 1.5, rc)
+    assert ch[2] == 1285 and ch[0] == steering  # throttle -50 %: 1470 - 185
+    assert p.rc_pilot_input(ch, rc) == (-50, 0, -2250)  # what the vehicle's MANUAL uses
+    assert p.rc_body_velocity(ch, rc) == pytest.approx((-0.6, 0.0, 1.5))
+    # a throttle inside its dead zone is not negative: no reversal
+    assert p.rc_override_channels(-0.005, 0, 1.5, rc)[0] == 1285
+
+
+def test_pilot_steer_type_and_dead_zone_checks():
+    with pytest.raises(ValidationError, match="PILOT_STEER_TYPE 1 \\(two paddles\\)"):
+        RcOverrideConfig(pilot_steer_type=1)
+    with pytest.raises(ValidationError, match="PILOT_STEER_TYPE 7 unknown"):
+        RcOverrideConfig(pilot_steer_type=7)
+    with pytest.raises(ValidationError, match="rc.steering_dz 400: the dead zone must leave room"):
+        RcOverrideConfig(steering_dz=400)
+    from modlearn_hw_mavlink.config import VehicleConfig
+
+    with pytest.raises(ValidationError, match="emulator.pilot_steer_type: PILOT_STEER_TYPE 1"):
+        VehicleConfig(pilot_steer_type=1)
+    v = VehicleConfig()
+    assert (v.pilot_steer_type, v.throttle_dz, v.steering_dz, v.lateral_dz) == (0, 30, 30, 0)  # ArduPilot's defaults
 
 
 def test_rc_channels_must_differ():

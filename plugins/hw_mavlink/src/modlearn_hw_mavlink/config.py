@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from modlearn import ComponentConfig, StrictModel
 from modlearn.hardware import DriveLimits
@@ -22,6 +22,34 @@ class LimitsConfig(DriveLimits):
     """Command limits applied in ``write()`` before a motion message is encoded."""
 
 
+#: ArduPilot Rover PILOT_STEER_TYPE (Rover/mode.cpp ``Mode::get_pilot_input``): 0 default and 2 "direction
+#: reversed when backing up" negate the steering input while the throttle input is negative; 3 "direction
+#: unchanged when backing up" passes it through; 1 "two paddles" reads the two channels as left and right
+#: throttle, which an omni drive cannot use.
+PILOT_STEER_TYPES = (0, 2, 3)
+#: Rover's default RCn_DZ of its throttle and steering channels (Rover/radio.cpp ``init_rc_in``:
+#: ``channel_steer->set_default_dead_zone(30)``, ``channel_throttle->set_default_dead_zone(30)``); the
+#: lateral channel keeps RC_Channel's default 0.
+ROVER_DEFAULT_DZ = 30
+
+
+def check_pilot_steer_type(v: int, where: str) -> int:
+    if v == 1:
+        raise ValueError(f"{where}: PILOT_STEER_TYPE 1 (two paddles) reads the steering and throttle channels as "
+                         "left and right throttle, which this drive cannot command; set PILOT_STEER_TYPE 0, 2 or 3 "
+                         "on the vehicle and here")  # fmt: skip
+    if v not in PILOT_STEER_TYPES:
+        raise ValueError(f"{where}: PILOT_STEER_TYPE {v} unknown: ArduPilot Rover has 0 (default), 1 (two paddles), "
+                         "2 (direction reversed when backing up), 3 (direction unchanged when backing up)")  # fmt: skip
+    return v
+
+
+def _dz(channel: str, default: int) -> Any:
+    return Field(default, ge=0, le=500, description=f"the vehicle's RCn_DZ of the {channel} channel [us] (Rover "
+                 f"default {default}: Rover/radio.cpp init_rc_in" + (" set_default_dead_zone(30))"
+                                                                     if default else "; RC_Channel DZ default 0)"))
+
+
 class RcOverrideConfig(_Strict):
     """RC_CHANNELS_OVERRIDE in a manual-style mode (ArduPilot Rover MANUAL on an omni frame).
 
@@ -31,7 +59,13 @@ class RcOverrideConfig(_Strict):
     speed the vehicle reaches at full throttle, measured on the robot (``full_speed``,
     ``full_omega``). Rover steering and lateral are positive to the right; modlearn's vy and
     omega are positive to the left / counter-clockwise, so they are negated (``reverse_*`` flips
-    a channel on top of that)."""
+    a channel on top of that, as the vehicle's RCn_REVERSED does).
+
+    The PWM is chosen so that the vehicle's ``control_in`` of each channel is the asked fraction:
+    ArduPilot's RC_Channel ``pwm_to_angle_dz_trim`` leaves a dead zone of RCn_DZ around the trim
+    (``*_dz``, Rover's defaults 30/30/0), and Rover's ``Mode::get_pilot_input`` reverses the steering
+    while the throttle is negative unless PILOT_STEER_TYPE is 3 (``pilot_steer_type``). Both must
+    be the vehicle's values."""
 
     throttle_channel: int = Field(3, ge=1, le=18)
     lateral_channel: int = Field(4, ge=1, le=18)
@@ -44,6 +78,17 @@ class RcOverrideConfig(_Strict):
     reverse_throttle: bool = False
     reverse_lateral: bool = False
     reverse_steering: bool = False
+    pilot_steer_type: int = Field(0, description="the vehicle's PILOT_STEER_TYPE: 0 (ArduPilot's default) or 2 "
+                                  "reverse the steering while reversing, so the drive negates it then; 3 leaves it; "
+                                  "1 (two paddles) is refused (Rover/mode.cpp Mode::get_pilot_input)")  # fmt: skip
+    throttle_dz: int = _dz("throttle", ROVER_DEFAULT_DZ)
+    steering_dz: int = _dz("steering", ROVER_DEFAULT_DZ)
+    lateral_dz: int = _dz("lateral", 0)
+
+    @field_validator("pilot_steer_type")
+    @classmethod
+    def _steer_type(cls, v: int) -> int:
+        return check_pilot_steer_type(v, "rc.pilot_steer_type")
 
     @model_validator(mode="after")
     def _check(self) -> RcOverrideConfig:
@@ -52,6 +97,11 @@ class RcOverrideConfig(_Strict):
             raise ValueError(f"throttle, lateral and steering channels must differ, got {chans}")
         if not self.pwm_min < self.pwm_trim < self.pwm_max:
             raise ValueError("need pwm_min < pwm_trim < pwm_max")
+        for name in ("throttle_dz", "steering_dz", "lateral_dz"):
+            dz = getattr(self, name)
+            if not (self.pwm_min < self.pwm_trim - dz and self.pwm_trim + dz < self.pwm_max):
+                raise ValueError(f"rc.{name} {dz}: the dead zone must leave room between pwm_min and pwm_max "
+                                 f"({self.pwm_min}..{self.pwm_trim}..{self.pwm_max})")  # fmt: skip
         return self
 
 
@@ -98,12 +148,24 @@ class VehicleConfig(_Strict):
         None, description="GUIDED/OFFBOARD body velocity moves sideways (default: px4 yes, ardupilot_rover no)"
     )
     battery_v: float = Field(12.6, gt=0)
+    pilot_steer_type: int = Field(0, description="the vehicle's PILOT_STEER_TYPE (ArduPilot default 0: the steering "
+                                  "input reversed while the throttle input is negative)")  # fmt: skip
+    throttle_dz: int = _dz("throttle", ROVER_DEFAULT_DZ)
+    steering_dz: int = _dz("steering", ROVER_DEFAULT_DZ)
+    lateral_dz: int = _dz("lateral", 0)
+
+    @field_validator("pilot_steer_type")
+    @classmethod
+    def _steer_type(cls, v: int) -> int:
+        return check_pilot_steer_type(v, "emulator.pilot_steer_type")
 
 
 class MavlinkDriveConfig(ComponentConfig):
     """The MAVLink drive: link, ids, firmware and motion mode, limits, kicker, safety timings."""
 
-    connection: str = Field("udpout:127.0.0.1:14550", description="pymavlink connection string or serial device")
+    connection: str = Field("udpin:127.0.0.1:14550", description="pymavlink connection string or serial device "
+                            "(default: listen where SITL/MAVProxy --out and mavlink-router send; bare SITL: "
+                            "tcp:127.0.0.1:5760)")  # fmt: skip
     baud: int = Field(57600, gt=0, description="serial baud rate")
     source_system: int = Field(255, ge=1, le=255, description="our system id (the vehicle's SYSID_MYGCS)")
     source_component: int = Field(191, ge=0, le=255, description="our component id (191: onboard computer)")

@@ -131,6 +131,7 @@ class MavlinkDrive(SafeDrive):
         self._lpos: tuple[float, ...] | None = None
         self._lpos_t = -math.inf
         self._battery: tuple[float | None, float | None, int | None] = (None, None, None)
+        self._warned_vehicle_type = False
 
     def _reset_motion(self) -> None:
         super()._reset_motion()
@@ -296,8 +297,11 @@ class MavlinkDrive(SafeDrive):
                            self.config.confirm_timeout_s)
 
     def set_armed(self, armed: bool, *, force: bool = False) -> None:
-        """MAV_CMD_COMPONENT_ARM_DISARM, ACK checked, then the HEARTBEAT must show it."""
-        self._expect(p.CMD_COMPONENT_ARM_DISARM, 1.0 if armed else 0.0, p.FORCE_ARM_DISARM if force else 0.0,
+        """MAV_CMD_COMPONENT_ARM_DISARM, ACK checked, then the HEARTBEAT must show it. ``force``:
+        param2 21196 (MAVLink's force value; ArduPilot's forced disarm), but 2989 to force an arm
+        on ArduPilot, which skips its arming checks only for that (GCS.h ``magic_force_arm_value``)."""
+        magic = p.ARDUPILOT_FORCE_ARM if armed and self.config.firmware == "ardupilot_rover" else p.FORCE_ARM_DISARM
+        self._expect(p.CMD_COMPONENT_ARM_DISARM, 1.0 if armed else 0.0, magic if force else 0.0,
                      name="arm" if armed else "disarm")  # fmt: skip
         self._wait_vehicle(lambda: self._armed == armed, "armed" if armed else "disarmed",
                            self.config.confirm_timeout_s)
@@ -369,6 +373,14 @@ class MavlinkDrive(SafeDrive):
             return
         self._hb_last = now
         self._hb_count += 1
+        if not self._warned_vehicle_type and self.config.firmware == "ardupilot_rover" and (
+                m.type not in (p.MAV_TYPE_GROUND_ROVER, p.MAV_TYPE_SURFACE_BOAT)
+                or m.autopilot != p.MAV_AUTOPILOT_ARDUPILOTMEGA):  # fmt: skip
+            self._warned_vehicle_type = True  # once per link: its mode numbers may mean other modes
+            self._count("vehicle_type_mismatch")
+            self._error(f"vehicle HEARTBEAT type {m.type}, autopilot {m.autopilot} is not an ArduPilot Rover or boat "
+                        f"(type 10/11, autopilot 3) as firmware: ardupilot_rover expects; its mode numbers may "
+                        f"mean other modes", degrade=False)  # fmt: skip
         self._custom_mode = int(m.custom_mode)
         self._armed = bool(m.base_mode & p.MAV_MODE_FLAG_SAFETY_ARMED)
         self._system_status = int(m.system_status)
@@ -382,6 +394,13 @@ class MavlinkDrive(SafeDrive):
                 self._die("vehicle disarmed while active", action="zero")
 
     def _on_ack(self, m: Any, now: float) -> None:
+        # MAVLink 2 COMMAND_ACK names the requester (ArduPilot fills in its ids; routers and
+        # MAVProxy forward every ACK to every endpoint): an ACK for another GCS is not ours.
+        # 0 is "anyone" (and what a MAVLink 1 ACK, without the fields, decodes to).
+        ts, tc = int(getattr(m, "target_system", 0) or 0), int(getattr(m, "target_component", 0) or 0)
+        if ts not in (0, self.config.source_system) or tc not in (0, self.config.source_component):
+            self._count("ignored_ack_for_other")
+            return
         q = self._pending.get(int(m.command))
         if not q:
             if self._estop and m.command == p.CMD_COMPONENT_ARM_DISARM and m.result == p.RESULT_ACCEPTED:

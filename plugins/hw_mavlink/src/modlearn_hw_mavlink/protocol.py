@@ -1,8 +1,8 @@
 """MAVLink on the wire: constants, the frame reader, and the motion-message encoders.
 
 Message, command and enum numbers are from the MAVLink common message set
-(https://mavlink.io/en/messages/common.html). Frames are MAVLink 2 (pymavlink's v20 ``common``
-dialect).
+(https://mavlink.io/en/messages/common.html). Frames are MAVLink 2 (pymavlink's v20
+``ardupilotmega`` dialect, which includes ``common``).
 
 Frame conventions: modlearn's body velocity is x ahead, y left, omega counter-clockwise (FLU);
 MAVLink's body frame is x ahead, y right, z down (FRD), so y and the yaw rate change sign.
@@ -34,7 +34,10 @@ CMD_DO_SET_RELAY = 181
 CMD_DO_SET_SERVO = 183
 CMD_COMPONENT_ARM_DISARM = 400
 CMD_SET_MESSAGE_INTERVAL = 511
-FORCE_ARM_DISARM = 21196  #: MAV_CMD_COMPONENT_ARM_DISARM param2: force (used by the e-stop)
+FORCE_ARM_DISARM = 21196  #: MAV_CMD_COMPONENT_ARM_DISARM param2: force (MAVLink; the e-stop's forced disarm)
+#: ArduPilot skips its arming checks only for this param2 (GCS.h ``magic_force_arm_value``); its
+#: ``magic_force_disarm_value`` is 21196, as MAVLink's
+ARDUPILOT_FORCE_ARM = 2989
 
 # MAV_RESULT
 RESULT_ACCEPTED = 0
@@ -48,6 +51,7 @@ RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUP
 
 # HEARTBEAT fields
 MAV_TYPE_GROUND_ROVER = 10
+MAV_TYPE_SURFACE_BOAT = 11
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_INVALID = 8
@@ -102,10 +106,14 @@ def _finite(name: str, *values: float) -> None:
 
 
 def mavlink2() -> Any:
-    """pymavlink's MAVLink 2 common dialect module."""
-    from pymavlink.dialects.v20 import common
-
-    return common
+    """pymavlink's MAVLink 2 ``ardupilotmega`` dialect module (a superset of ``common``: ArduPilot
+    streams its own messages, AHRS2, EKF_STATUS_REPORT, ..., which ``common`` cannot parse), or
+    ``common`` where pymavlink was built without it."""
+    try:
+        from pymavlink.dialects.v20 import ardupilotmega as dialect
+    except ImportError:
+        from pymavlink.dialects.v20 import common as dialect
+    return dialect
 
 
 # --- motion encoders (pure functions, golden-tested) ---------------------------------------------
@@ -119,29 +127,66 @@ def position_target_fields(vx: float, vy: float, omega: float) -> dict[str, Any]
             "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": 0.0, "yaw_rate": -float(omega)}  # fmt: skip
 
 
-def _pwm(fraction: float, rc: RcOverrideConfig, reverse: bool) -> int:
-    _finite("RC_CHANNELS_OVERRIDE", fraction)
-    f = max(-1.0, min(1.0, -fraction if reverse else fraction))
-    span = (rc.pwm_max - rc.pwm_trim) if f >= 0 else (rc.pwm_trim - rc.pwm_min)
-    return int(round(rc.pwm_trim + f * span))
+# Rover's RC input channels are "angle" channels (Rover/radio.cpp ``set_control_channels``:
+# ``channel_steer->set_angle(SERVO_MAX)``, ``channel_throttle->set_angle(100)``,
+# ``channel_lateral->set_angle(100)``): their control_in is an integer in -high_in..high_in.
+RC_HIGH_STEERING = 4500  #: centidegrees (SERVO_MAX)
+RC_HIGH_THROTTLE = 100  #: percent
+RC_HIGH_LATERAL = 100  #: percent
+PILOT_STEER_DIR_UNCHANGED = 3  #: PILOT_STEER_TYPE that does not reverse the steering when backing up
 
 
-def _fraction(pwm: int, rc: RcOverrideConfig, reverse: bool) -> float:
-    if pwm >= rc.pwm_trim:
-        f = (pwm - rc.pwm_trim) / (rc.pwm_max - rc.pwm_trim)
+def rc_control_in(pwm: int, rc: RcOverrideConfig, dz: int, high: int, reversed_: bool = False) -> int:
+    """The vehicle's control_in of an angle channel, as ArduPilot's RC_Channel
+    ``pwm_to_angle_dz_trim(dz, trim)`` computes it: the PWM clipped to pwm_min..pwm_max; above
+    trim + dz: high * (pwm - (trim + dz)) / (max - (trim + dz)); below trim - dz:
+    high * (pwm - (trim - dz)) / ((trim - dz) - min); otherwise 0. The division is C++ int32
+    division (truncates toward zero); ``reversed_`` is RCn_REVERSED (the sign)."""
+    r = max(rc.pwm_min, min(rc.pwm_max, int(pwm)))
+    high_edge, low_edge = rc.pwm_trim + dz, rc.pwm_trim - dz
+    if r > high_edge:
+        num, den = high * (r - high_edge), rc.pwm_max - high_edge
+    elif r < low_edge:
+        num, den = high * (r - low_edge), low_edge - rc.pwm_min
     else:
-        f = (pwm - rc.pwm_trim) / (rc.pwm_trim - rc.pwm_min)
-    f = max(-1.0, min(1.0, f))
-    return -f if reverse else f
+        return 0
+    q = abs(num) // den if num >= 0 else -(abs(num) // den)  # truncation toward zero
+    return -q if reversed_ else q
+
+
+def _pwm(fraction: float, rc: RcOverrideConfig, dz: int, high: int, reverse: bool) -> int:
+    """The PWM whose control_in (:func:`rc_control_in`) is nearest ``fraction * high`` (clipped to
+    full stick); 0 and anything that rounds to a control_in of 0 is the trim exactly."""
+    _finite("RC_CHANNELS_OVERRIDE", fraction)
+    target = max(-1.0, min(1.0, fraction)) * high
+    k = round(target)
+    if k == 0:
+        return rc.pwm_trim
+    side = (1 if k > 0 else -1) * (-1 if reverse else 1)  # which side of the trim the PWM is on
+    edge = rc.pwm_trim + side * dz
+    span = rc.pwm_max - edge if side > 0 else edge - rc.pwm_min
+    d = -(-abs(k) * span // high)  # ceil: the smallest offset from the dead zone's edge that reaches |k|
+    return min((edge + side * (d - 1), edge + side * d),
+               key=lambda pwm: abs(rc_control_in(pwm, rc, dz, high, reverse) - target))  # fmt: skip
 
 
 def rc_override_channels(vx: float, vy: float, omega: float, rc: RcOverrideConfig) -> list[int]:
     """The 18 RC_CHANNELS_OVERRIDE values: throttle (vx), lateral (right = -vy), steering
-    (right = -omega); every other channel ignored."""
+    (right = -omega); every other channel ignored. Each PWM makes the vehicle's control_in the
+    asked fraction through its dead zone (``rc.*_dz``); with PILOT_STEER_TYPE 0 or 2
+    (``rc.pilot_steer_type``) the vehicle negates the steering while its throttle control_in is
+    negative (Rover/mode.cpp ``Mode::get_pilot_input``: ``steering_dir = is_negative(throttle_out)
+    ? -1 : 1``), so it is sent negated then."""
+    _finite("RC_CHANNELS_OVERRIDE", vx, vy, omega)
     ch = [RC_IGNORE] * 8 + [RC_IGNORE_HIGH] * 10
-    ch[rc.throttle_channel - 1] = _pwm(vx / rc.full_speed, rc, rc.reverse_throttle)
-    ch[rc.lateral_channel - 1] = _pwm(-vy / rc.full_speed, rc, rc.reverse_lateral)
-    ch[rc.steering_channel - 1] = _pwm(-omega / rc.full_omega, rc, rc.reverse_steering)
+    throttle = _pwm(vx / rc.full_speed, rc, rc.throttle_dz, RC_HIGH_THROTTLE, rc.reverse_throttle)
+    steering = -omega / rc.full_omega
+    if (rc.pilot_steer_type != PILOT_STEER_DIR_UNCHANGED
+            and rc_control_in(throttle, rc, rc.throttle_dz, RC_HIGH_THROTTLE, rc.reverse_throttle) < 0):  # fmt: skip
+        steering = -steering
+    ch[rc.throttle_channel - 1] = throttle
+    ch[rc.lateral_channel - 1] = _pwm(-vy / rc.full_speed, rc, rc.lateral_dz, RC_HIGH_LATERAL, rc.reverse_lateral)
+    ch[rc.steering_channel - 1] = _pwm(steering, rc, rc.steering_dz, RC_HIGH_STEERING, rc.reverse_steering)
     return ch
 
 
@@ -153,17 +198,34 @@ def rc_release_channels(rc: RcOverrideConfig) -> list[int]:
     return ch
 
 
-def rc_body_velocity(channels: list[int], rc: RcOverrideConfig) -> tuple[float | None, float | None, float | None]:
-    """The body velocity an RC override asks for (None: channel ignored or released)."""
+def rc_pilot_input(channels: list[int], rc: RcOverrideConfig) -> tuple[int | None, int | None, int | None]:
+    """ArduPilot Rover's side of an RC override (``rc`` describes the vehicle: its channels, PWM
+    range, RCn_DZ, RCn_REVERSED and PILOT_STEER_TYPE): the throttle, lateral and steering
+    control_in that MANUAL uses (None: the channel ignored or released). The steering is negated
+    while the throttle is negative unless PILOT_STEER_TYPE is 3 (``Mode::get_pilot_input``; an
+    ignored or released throttle counts as 0)."""
 
-    def get(c: int, reverse: bool) -> float | None:
+    def get(c: int, dz: int, high: int, reverse: bool) -> int | None:
         v = channels[c - 1]
-        return _fraction(v, rc, reverse) if rc_meaning(c, v) == "pwm" else None
+        return rc_control_in(v, rc, dz, high, reverse) if rc_meaning(c, v) == "pwm" else None
 
-    t, lat, st = get(rc.throttle_channel, rc.reverse_throttle), get(rc.lateral_channel, rc.reverse_lateral), \
-        get(rc.steering_channel, rc.reverse_steering)  # fmt: skip
-    return (None if t is None else t * rc.full_speed, None if lat is None else -lat * rc.full_speed,
-            None if st is None else -st * rc.full_omega)  # fmt: skip
+    throttle = get(rc.throttle_channel, rc.throttle_dz, RC_HIGH_THROTTLE, rc.reverse_throttle)
+    lateral = get(rc.lateral_channel, rc.lateral_dz, RC_HIGH_LATERAL, rc.reverse_lateral)
+    steering = get(rc.steering_channel, rc.steering_dz, RC_HIGH_STEERING, rc.reverse_steering)
+    if steering is not None and throttle is not None and throttle < 0 \
+            and rc.pilot_steer_type != PILOT_STEER_DIR_UNCHANGED:  # fmt: skip
+        steering = -steering
+    return throttle, lateral, steering
+
+
+def rc_body_velocity(channels: list[int], rc: RcOverrideConfig) -> tuple[float | None, float | None, float | None]:
+    """The body velocity a vehicle described by ``rc`` drives for an RC override (None: channel
+    ignored or released): :func:`rc_pilot_input` scaled by full stick (an omni frame takes the
+    steering as its yaw, positive clockwise)."""
+    t, lat, st = rc_pilot_input(channels, rc)
+    return (None if t is None else t / RC_HIGH_THROTTLE * rc.full_speed,
+            None if lat is None else -lat / RC_HIGH_LATERAL * rc.full_speed,
+            None if st is None else -st / RC_HIGH_STEERING * rc.full_omega)  # fmt: skip
 
 
 def _axis(fraction: float) -> int:

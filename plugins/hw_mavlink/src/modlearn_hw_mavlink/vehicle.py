@@ -8,7 +8,10 @@ speed and acceleration limits, and reports the result as ATTITUDE, LOCAL_POSITIO
 SYS_STATUS. How each motion message moves it:
 
 * RC_CHANNELS_OVERRIDE in MANUAL (from the GCS system id only, as ArduPilot's SYSID_MYGCS):
-  throttle, lateral and steering channels -> vx, vy, omega (an omni frame strafes).
+  throttle, lateral and steering channels -> vx, vy, omega (an omni frame strafes), read as
+  ArduPilot does with the vehicle's own RCn_DZ and PILOT_STEER_TYPE (``VehicleConfig``; the
+  steering reversed while the throttle is negative unless PILOT_STEER_TYPE is 3), so a drive
+  configured for other values drives it wrongly, as it would a real Rover.
 * MANUAL_CONTROL in MANUAL: ArduPilot Rover reads only y (steering) and z (throttle), so no
   lateral motion; PX4 reads x/z forward, y lateral, r yaw.
 * SET_POSITION_TARGET_LOCAL_NED (body frame, velocity + yaw rate) in GUIDED/OFFBOARD: PX4 and
@@ -36,7 +39,7 @@ from modlearn_hw_mavlink.modes import PX4_MAIN, ROVER_MODES, hold_mode, resolve_
 
 def vehicle_address(connection: str) -> str:
     """The vehicle's end of the drive's connection string (UDP or TCP on one host)."""
-    kind, _, rest = connection.partition(":")
+    kind, _, rest = connection.partition(":")  # udpin (the default): the vehicle sends, as MAVProxy --out
     if kind == "udpout":
         return "udpin:" + rest
     if kind in ("udpin", "udp"):
@@ -63,6 +66,9 @@ class FakeVehicle:
         self.system_id = self.cfg.system_id or self.dcfg.target_system
         self.component_id = self.cfg.component_id or self.dcfg.target_component or 1
         self.gcs_system_id = self.dcfg.source_system
+        #: the vehicle's RC input: the drive's channels and PWM range, the vehicle's own dead zones and steer type
+        self.rc = self.dcfg.rc.model_copy(update={k: getattr(self.cfg, k) for k in (
+            "pilot_steer_type", "throttle_dz", "steering_dz", "lateral_dz")})  # fmt: skip
         self.address = address or vehicle_address(self.dcfg.connection)
         strafes = self.cfg.guided_strafes
         self.guided_strafes = (self.firmware == "px4") if strafes is None else strafes
@@ -301,9 +307,9 @@ class FakeVehicle:
             if not self._mode_is("MANUAL"):
                 return
             ch = [fields[f"chan{i}_raw"] for i in range(1, p.N_RC + 1)]
-            vx, vy, w = p.rc_body_velocity(ch, self.dcfg.rc)
+            vx, vy, w = p.rc_body_velocity(ch, self.rc)
             ox, oy, ow = self.target
-            ours = (self.dcfg.rc.throttle_channel, self.dcfg.rc.lateral_channel, self.dcfg.rc.steering_channel)
+            ours = (self.rc.throttle_channel, self.rc.lateral_channel, self.rc.steering_channel)
             released = [p.rc_meaning(c, ch[c - 1]) == "release" for c in ours]
             self.released_channels = {c for c, r in zip(ours, released, strict=True) if r}
             vals = [o if v is None else v for v, o in zip((vx, vy, w), (ox, oy, ow), strict=True)]
