@@ -66,8 +66,13 @@ def rig():
 # Written from ArduPilot's documented behaviour (https://ardupilot.org/dev/docs/mavlink-rover-commands.html,
 # https://mavlink.io/en/services/command.html), not from the plugin's FakeVehicle: HEARTBEAT every
 # ``heartbeat_s`` (type GROUND_ROVER, autopilot ARDUPILOTMEGA, base_mode CUSTOM_MODE_ENABLED | SAFETY_ARMED,
-# custom_mode = the Rover mode number), COMMAND_ACK to every COMMAND_LONG, RC_CHANNELS_OVERRIDE taken from
-# the GCS system id only. A MemLink carries the bytes both ways at once.
+# custom_mode = the Rover mode number), COMMAND_ACK to every COMMAND_LONG addressed to the requester (its
+# target_system/target_component, as ArduPilot fills them in), RC_CHANNELS_OVERRIDE taken from the GCS system
+# id only and read in MANUAL as ArduPilot Rover reads it (``pilot_input``): RC_Channel::pwm_to_angle_dz_trim
+# with the rover's own RCn_DZ (Rover/radio.cpp init_rc_in: 30 on steering and throttle, 0 on lateral), then
+# Mode::get_pilot_input's steering reversal while the throttle is negative for PILOT_STEER_TYPE 0 and 2
+# (Rover/mode.cpp). RCMAP defaults: steering 1, throttle 3, lateral 4; RCn_MIN/TRIM/MAX 1100/1500/1900.
+# A MemLink carries the bytes both ways at once.
 
 from collections import deque  # noqa: E402
 
@@ -97,8 +102,17 @@ class MemLink:
 class SimRover:
     HOLD, MANUAL = 4, 0
 
-    def __init__(self, clock, *, mode: int = 4, heartbeat_s: float = 0.1) -> None:
+    STEER, THROTTLE, LATERAL = 1, 3, 4  # RCMAP_ROLL, RCMAP_THROTTLE, RCMAP_YAW defaults
+    RC_MIN, RC_TRIM, RC_MAX = 1100, 1500, 1900
+
+    def __init__(self, clock, *, mode: int = 4, heartbeat_s: float = 0.1, pilot_steer_type: int = 0,
+                 dead_zones: dict[int, int] | None = None) -> None:  # fmt: skip
         self.clock, self.mode, self.armed, self.heartbeat_s = clock, mode, False, heartbeat_s
+        self.pilot_steer_type = pilot_steer_type  # PILOT_STEER_TYPE (ArduPilot default 0)
+        self.dead_zones = {self.STEER: 30, self.THROTTLE: 30, self.LATERAL: 0, **(dead_zones or {})}  # RCn_DZ
+        self.rc_in: dict[int, int] = {}  # overridden PWM per channel (a released channel: absent)
+        self.ack_target: tuple[int, int] | None = None  # None: the requester's ids
+        self.mav_type, self.autopilot = p.MAV_TYPE_GROUND_ROVER, p.MAV_AUTOPILOT_ARDUPILOTMEGA  # of its HEARTBEAT
         self.deny_arm = False  # arming fails its pre-arm checks: ACK FAILED
         self.ignore_disarm = False  # a forced disarm is not carried out (no ACK, stays armed)
         self.silent = False
@@ -118,8 +132,7 @@ class SimRover:
 
     def heartbeat(self) -> None:
         base = p.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (p.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
-        self.send(self.mav.heartbeat_encode(p.MAV_TYPE_GROUND_ROVER, p.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.mode,
-                                            p.MAV_STATE_ACTIVE))  # fmt: skip
+        self.send(self.mav.heartbeat_encode(self.mav_type, self.autopilot, base, self.mode, p.MAV_STATE_ACTIVE))
 
     def step(self) -> None:
         while self._next_hb <= self.clock():
@@ -134,6 +147,38 @@ class SimRover:
             self.received.append((self.clock(), m))
             if m.get_type() == "COMMAND_LONG" and not self.silent:
                 self.command(m)
+            elif m.get_type() == "RC_CHANNELS_OVERRIDE" and m.get_srcSystem() == 255 and self.mode == self.MANUAL:
+                self.override(m)
+
+    def override(self, m) -> None:
+        """GCS_Common.cpp handle_rc_channels_override: chan1..8 65535 ignore, 0 release; chan9..18 0 and
+        65535 ignore, 65534 release."""
+        for c in range(1, 19):
+            v = getattr(m, f"chan{c}_raw")
+            ignore, release = (v == 65535, v == 0) if c <= 8 else (v in (0, 65535), v == 65534)
+            if release:
+                self.rc_in.pop(c, None)
+            elif not ignore:
+                self.rc_in[c] = v
+
+    def control_in(self, c: int, high_in: int) -> int:
+        """RC_Channel::pwm_to_angle_dz_trim(dead_zone, trim) of channel ``c`` (no radio: trim)."""
+        dz = self.dead_zones.get(c, 0)
+        r = min(max(self.rc_in.get(c, self.RC_TRIM), self.RC_MIN), self.RC_MAX)
+        high, low = self.RC_TRIM + dz, self.RC_TRIM - dz
+        if r > high:
+            return int(high_in * (r - high) / (self.RC_MAX - high))  # int() truncates toward zero, as C++
+        if r < low:
+            return int(high_in * (r - low) / (low - self.RC_MIN))
+        return 0
+
+    def pilot_input(self) -> tuple[int, int, int]:
+        """Mode::get_pilot_input (and the lateral input): steering [cd], throttle [%], lateral [%]."""
+        throttle = self.control_in(self.THROTTLE, 100)
+        steering = self.control_in(self.STEER, 4500)
+        if self.pilot_steer_type in (0, 2) and throttle < 0:  # "reverse their rotation direction when backing up"
+            steering = -steering
+        return steering, throttle, self.control_in(self.LATERAL, 100)
 
     def command(self, m) -> None:
         ack = p.RESULT_ACCEPTED
@@ -147,7 +192,8 @@ class SimRover:
                 return
             else:
                 self.armed = False
-        self.send(self.mav.command_ack_encode(m.command, ack))
+        ts, tc = self.ack_target or (m.get_srcSystem(), m.get_srcComponent())
+        self.send(self.mav.command_ack_encode(m.command, ack, 0, 0, ts, tc))
 
     def messages(self, kind: str, since: float = -float("inf")) -> list[tuple[float, object]]:
         return [(t, m) for t, m in self.received if m.get_type() == kind and t >= since]

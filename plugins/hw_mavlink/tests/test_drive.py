@@ -139,6 +139,25 @@ def test_lateral_motion_per_firmware_and_mode(rig, firmware, motion, strafes):
         assert abs(vel.vy) < 0.03  # ArduPilot Rover cannot strafe in GUIDED
 
 
+@pytest.mark.parametrize("drive_type, omega", [(0, 1.5), (3, -1.5)])
+def test_the_fake_vehicle_reverses_steering_when_backing_up_as_ardupilot(rig, drive_type, omega):
+    """The fake vehicle has ArduPilot's PILOT_STEER_TYPE 0: a drive set for 3 turns it the wrong
+    way while reversing (vx -0.6, omega +1.5 asked)."""
+    v, d = rig.pair(vehicle={"pilot_steer_type": 0}, rc={"pilot_steer_type": drive_type},
+                    limits={"max_accel": 100.0, "max_angular_accel": 100.0})  # fmt: skip
+    run(d, BodyVelocity(-0.6, 0.0, 1.5), 5)
+    assert v.target == pytest.approx((-0.6, 0.0, omega))
+
+
+def test_default_connection_listens_where_sitl_and_routers_send():
+    cfg = MavlinkDriveConfig()
+    assert cfg.connection == "udpin:127.0.0.1:14550"  # MAVProxy --out 127.0.0.1:14550, mavlink-router
+    from modlearn_hw_mavlink.vehicle import vehicle_address
+
+    assert vehicle_address(cfg.connection) == "udpout:127.0.0.1:14550"  # the fake vehicle sends there
+    assert vehicle_address("tcp:127.0.0.1:5760") == "tcpin:127.0.0.1:5760"  # bare SITL listens on 5760
+
+
 def test_manual_control_on_ardupilot_rover_is_refused_with_the_reason():
     """Found item 6: Rover reads MANUAL_CONTROL y as steering; it cannot strafe that way."""
     with pytest.raises(ValueError, match="manual_control cannot strafe on ardupilot_rover.*rc_override"):

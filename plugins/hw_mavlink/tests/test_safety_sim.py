@@ -22,9 +22,9 @@ SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scope
 SIM = dict(heartbeat_timeout_s=0.5, telemetry_rate_hz=0.0)
 
 
-def make(sim_rover, activate: bool = True, **cfg):
+def make(sim_rover, activate: bool = True, rover: dict | None = None, **cfg):
     clock = SimClock(5.0)
-    rover = sim_rover(clock)
+    rover = sim_rover(clock, **(rover or {}))
     d = MavlinkDrive(MavlinkDriveConfig(**{**SIM, **cfg}), connection_factory=rover.factory, threads=False, clock=clock)
     d.configure()
     if activate:
@@ -117,6 +117,137 @@ def test_item1_a_huge_command_gives_no_strafe_and_zero_commands_bring_the_sticks
         assert (ch[0], ch[2], ch[3]) == (1500, 1500, 1500)
     finally:
         d.close()
+
+
+# --- RC override as ArduPilot Rover reads it (review finding 1) -----------------------------------
+
+
+def rover_reading(sim_rover, ch: list[int], **rover_kw) -> tuple[int, int, int]:
+    """The RC override ``ch`` packed as MAVLink from the GCS id and read by a SimRover in MANUAL."""
+    rover = sim_rover(SimClock(0.0), mode=0, **rover_kw)
+    rover.receive(bytes(rover.link.mav.rc_channels_override_encode(1, 1, *ch).pack(rover.link.mav)))
+    return rover.pilot_input()
+
+
+@settings(max_examples=300, **SETTINGS)
+@given(vx=st.one_of(st.floats(-1.2, 1.2), st.sampled_from([0.0, -0.0, 1e-9, -1e-9, 0.005, -0.006, 1.2, -1.2])),
+       omega=st.one_of(st.floats(-3.0, 3.0), st.sampled_from([0.0, 1e-6, -1e-6, 3.0, -3.0])),
+       steer_type=st.sampled_from([0, 2, 3]))  # fmt: skip
+def test_rc_override_round_trips_through_ardupilots_reading(sim_rover, vx, omega, steer_type):
+    """The encoder's PWM gives, in ArduPilot's reading (the conftest rover, independent of the
+    plugin's decoder), the control_in nearest the asked fraction, and the vehicle turns the way
+    omega asks for vx < 0, vx = 0 and vx > 0 (an omni frame yaws clockwise for positive steering)."""
+    rc = MavlinkDriveConfig(rc={"pilot_steer_type": steer_type}).rc
+    ch = p.rc_override_channels(vx, 0.0, omega, rc)
+    steering, throttle, lateral = rover_reading(sim_rover, ch, pilot_steer_type=steer_type)
+    assert lateral == 0
+    # control_in: integer percent / centidegrees; the nearest one the PWM grid allows
+    assert abs(throttle - vx / 1.2 * 100) <= 0.5 + 1e-9  # 370 us for 100 %: every percent reachable
+    assert abs(-steering - omega / 3.0 * 4500) <= 4500 / 370 / 2 + 1  # 12.2 cd per us, and truncation
+    yaw_rate = -steering / 4500 * 3.0  # counter-clockwise positive, as omega
+    assert yaw_rate * omega >= 0  # never the wrong way
+    if abs(omega / 3.0 * 4500) >= 4500 / 370:  # at least one microsecond past the dead zone: it turns
+        assert yaw_rate * omega > 0
+    # the plugin's decoder (the fake vehicle's) reads what the rover reads
+    assert p.rc_pilot_input(ch, rc) == (throttle, 0, steering)
+
+
+@pytest.mark.parametrize("drive_type, turns_right_way", [(0, True), (3, False)])
+def test_a_drive_set_for_pilot_steer_type_3_turns_a_default_vehicle_the_wrong_way_reversing(
+        sim_rover, drive_type, turns_right_way):  # fmt: skip
+    """Why rc.pilot_steer_type must be the vehicle's: an ArduPilot Rover with its default
+    PILOT_STEER_TYPE 0 reverses the steering while backing up; a drive configured for 3 does not
+    pre-negate it, and the robot turns clockwise when asked to turn counter-clockwise."""
+    clock, rover, d = make(sim_rover, rover={"pilot_steer_type": 0}, rc={"pilot_steer_type": drive_type})
+    try:
+        for _ in range(30):  # past the slew limits
+            cycle(d, clock, BodyVelocity(-0.6, 0.0, 1.5))
+        steering, throttle, _ = rover.pilot_input()
+        assert throttle == -50
+        yaw_rate = -steering / 4500 * 3.0
+        assert yaw_rate == pytest.approx(1.5 if turns_right_way else -1.5, abs=0.01)
+    finally:
+        d.close()
+
+
+def test_a_vehicle_with_larger_dead_zones_than_configured_reads_less(sim_rover):
+    """The dead zone is the vehicle's RCn_DZ: configured 30 for a vehicle with 60, 10 % throttle
+    (1567) reads 100 * (1567 - 1560) / 340 = 2 %."""
+    ch = p.rc_override_channels(0.12, 0.0, 0.0, MavlinkDriveConfig().rc)
+    assert ch[2] == 1567 and rover_reading(sim_rover, ch)[1] == 10
+    assert rover_reading(sim_rover, ch, dead_zones={3: 60})[1] == 2
+
+
+# --- COMMAND_ACK addressing (review finding 5) ------------------------------------------------------
+
+
+@pytest.mark.parametrize("target, ours", [((255, 191), True), ((0, 0), True), ((255, 0), True),
+                                          ((42, 191), False), ((255, 190), False)])  # fmt: skip
+def test_command_ack_for_another_gcs_is_ignored(sim_rover, target, ours):
+    clock, rover, d = make(sim_rover, activate=False, command_retries=0)
+    rover.ack_target = target
+    try:
+        if ours:
+            d.activate()
+            assert rover.mode == 0 and rover.armed and not d.status().counters.get("ignored_ack_for_other")
+        else:
+            with pytest.raises(HardwareError, match="set mode MANUAL: no COMMAND_ACK after 1 attempt"):
+                d.activate()
+            assert d.status().counters["ignored_ack_for_other"] >= 1
+    finally:
+        d.close()
+
+
+def test_an_estop_is_not_confirmed_by_another_gcs_disarm_ack(sim_rover):
+    clock, rover, d = make(sim_rover, estop_repeats=1)
+    try:
+        cycle(d, clock, BodyVelocity(0.5, 0, 0))
+        rover.ignore_disarm = True  # no ACK of its own, stays armed
+        d.estop("button")
+        rover.send(rover.mav.command_ack_encode(p.CMD_COMPONENT_ARM_DISARM, p.RESULT_ACCEPTED, 0, 0, 42, 191))
+        run_io(d, rover, clock, 0.1)
+        assert not d.estop_confirmed and d.status().counters["ignored_ack_for_other"] == 1
+        rover.send(rover.mav.command_ack_encode(p.CMD_COMPONENT_ARM_DISARM, p.RESULT_ACCEPTED, 0, 0, 255, 191))
+        run_io(d, rover, clock, 0.1)
+        assert d.estop_confirmed
+    finally:
+        d.close()
+
+
+# --- ArduPilot specifics (review findings 9-11) ------------------------------------------------------
+
+
+@pytest.mark.parametrize("firmware, arm_magic", [("ardupilot_rover", 2989), ("px4", 21196)])
+def test_force_arm_uses_the_firmwares_magic_value(sim_rover, firmware, arm_magic):
+    clock, rover, d = make(sim_rover, activate=False, firmware=firmware, motion="guided_velocity")
+    try:
+        rover.mode = 0
+        d.set_armed(True, force=True)
+        d.set_armed(False, force=True)
+        arm = [(m.param1, m.param2) for _, m in rover.messages("COMMAND_LONG") if m.command == p.CMD_COMPONENT_ARM_DISARM]
+        assert arm == [(1.0, arm_magic), (0.0, 21196.0)]  # ArduPilot GCS.h magic_force_arm/disarm_value
+    finally:
+        d.close()
+
+
+@pytest.mark.parametrize("mav_type, autopilot, warned", [(10, 3, False), (11, 3, False), (2, 3, True), (10, 12, True)])
+def test_a_vehicle_that_is_not_an_ardupilot_rover_is_warned_about_once(sim_rover, mav_type, autopilot, warned):
+    clock, rover, d = make(sim_rover, activate=False)
+    rover.mav_type, rover.autopilot = mav_type, autopilot
+    try:
+        run_io(d, rover, clock, 0.5)
+        st_ = d.status()
+        assert st_.counters.get("vehicle_type_mismatch", 0) == int(warned) and st_.counters["vehicle_heartbeats"] >= 4
+        assert any(f"type {mav_type}, autopilot {autopilot} is not an ArduPilot Rover" in e for e in st_.errors) == warned
+        assert st_.health is Health.OK  # a warning, not a fault
+    finally:
+        d.close()
+
+
+def test_ardupilot_messages_are_parsed_not_counted_unknown():
+    enc = p.mavlink2().MAVLink(None, srcSystem=1, srcComponent=1)
+    ahrs2 = bytes(enc.ahrs2_encode(0.1, 0.2, 0.3, 1.0, 2, 3).pack(enc))  # ardupilotmega id 178
+    assert [m.get_type() for m in p.FrameReader(datagrams=True).feed(ahrs2)] == ["AHRS2"]
 
 
 # --- the feedback path ---------------------------------------------------------------------------
