@@ -28,7 +28,9 @@ def last_setpoint(rover, config: MavlinkDriveConfig) -> BodyVelocity | None:
     return BodyVelocity(m.vx, -m.vy, -m.yaw_rate)  # FRD -> FLU
 
 
-@pytest.mark.parametrize("motion, tol", [("guided_velocity", 1e-6), ("rc_override", 5e-3)])  # float32; 1 us of PWM
+# guided_velocity: float32; rc_override: ArduPilot's integer control_in, nearest within half a percent of
+# 1.2 m/s (0.006) or half a microsecond of steering plus its truncation (7.1 cd of 4500 for 3 rad/s: 0.0047)
+@pytest.mark.parametrize("motion, tol", [("guided_velocity", 1e-6), ("rc_override", 6.5e-3)])
 def test_passes_the_kit(sim_rover, motion, tol):
     config = MavlinkDriveConfig(motion=motion, **SIM)
     rig: dict = {}

@@ -131,16 +131,16 @@ def rover_reading(sim_rover, ch: list[int], **rover_kw) -> tuple[int, int, int]:
 
 @settings(max_examples=300, **SETTINGS)
 @given(vx=st.one_of(st.floats(-1.2, 1.2), st.sampled_from([0.0, -0.0, 1e-9, -1e-9, 0.005, -0.006, 1.2, -1.2])),
-       omega=st.one_of(st.floats(-3.0, 3.0), st.sampled_from([0.0, 1e-6, -1e-6, 3.0, -3.0])),
+       vy=st.floats(-1.2, 1.2), omega=st.one_of(st.floats(-3.0, 3.0), st.sampled_from([0.0, 1e-6, -1e-6, 3.0, -3.0])),
        steer_type=st.sampled_from([0, 2, 3]))  # fmt: skip
-def test_rc_override_round_trips_through_ardupilots_reading(sim_rover, vx, omega, steer_type):
+def test_rc_override_round_trips_through_ardupilots_reading(sim_rover, vx, vy, omega, steer_type):
     """The encoder's PWM gives, in ArduPilot's reading (the conftest rover, independent of the
     plugin's decoder), the control_in nearest the asked fraction, and the vehicle turns the way
     omega asks for vx < 0, vx = 0 and vx > 0 (an omni frame yaws clockwise for positive steering)."""
     rc = MavlinkDriveConfig(rc={"pilot_steer_type": steer_type}).rc
-    ch = p.rc_override_channels(vx, 0.0, omega, rc)
+    ch = p.rc_override_channels(vx, vy, omega, rc)
     steering, throttle, lateral = rover_reading(sim_rover, ch, pilot_steer_type=steer_type)
-    assert lateral == 0
+    assert abs(-lateral - vy / 1.2 * 100) <= 0.5 + 1e-9  # lateral positive right; no dead zone
     # control_in: integer percent / centidegrees; the nearest one the PWM grid allows
     assert abs(throttle - vx / 1.2 * 100) <= 0.5 + 1e-9  # 370 us for 100 %: every percent reachable
     assert abs(-steering - omega / 3.0 * 4500) <= 4500 / 370 / 2 + 1  # 12.2 cd per us, and truncation
@@ -149,7 +149,7 @@ def test_rc_override_round_trips_through_ardupilots_reading(sim_rover, vx, omega
     if abs(omega / 3.0 * 4500) >= 4500 / 370:  # at least one microsecond past the dead zone: it turns
         assert yaw_rate * omega > 0
     # the plugin's decoder (the fake vehicle's) reads what the rover reads
-    assert p.rc_pilot_input(ch, rc) == (throttle, 0, steering)
+    assert p.rc_pilot_input(ch, rc) == (throttle, lateral, steering)
 
 
 @pytest.mark.parametrize("drive_type, turns_right_way", [(0, True), (3, False)])
@@ -224,7 +224,8 @@ def test_force_arm_uses_the_firmwares_magic_value(sim_rover, firmware, arm_magic
         rover.mode = 0
         d.set_armed(True, force=True)
         d.set_armed(False, force=True)
-        arm = [(m.param1, m.param2) for _, m in rover.messages("COMMAND_LONG") if m.command == p.CMD_COMPONENT_ARM_DISARM]
+        arm = [(m.param1, m.param2) for _, m in rover.messages("COMMAND_LONG")
+               if m.command == p.CMD_COMPONENT_ARM_DISARM]  # fmt: skip
         assert arm == [(1.0, arm_magic), (0.0, 21196.0)]  # ArduPilot GCS.h magic_force_arm/disarm_value
     finally:
         d.close()
@@ -238,7 +239,8 @@ def test_a_vehicle_that_is_not_an_ardupilot_rover_is_warned_about_once(sim_rover
         run_io(d, rover, clock, 0.5)
         st_ = d.status()
         assert st_.counters.get("vehicle_type_mismatch", 0) == int(warned) and st_.counters["vehicle_heartbeats"] >= 4
-        assert any(f"type {mav_type}, autopilot {autopilot} is not an ArduPilot Rover" in e for e in st_.errors) == warned
+        text = f"type {mav_type}, autopilot {autopilot} is not an ArduPilot Rover"
+        assert any(text in e for e in st_.errors) == warned
         assert st_.health is Health.OK  # a warning, not a fault
     finally:
         d.close()
