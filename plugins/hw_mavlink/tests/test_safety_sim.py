@@ -198,6 +198,23 @@ def test_command_ack_for_another_gcs_is_ignored(sim_rover, target, ours):
         d.close()
 
 
+@settings(max_examples=150, **SETTINGS)
+@given(ts=st.integers(0, 255), tc=st.integers(0, 255), result=st.sampled_from([0, 1, 2, 3, 4]))
+def test_any_ack_addressing_completes_our_command_only_if_addressed_to_us_or_anyone(sim_rover, ts, tc, result):
+    clock, rover, d = make(sim_rover, activate=False)
+    try:
+        done: list = []
+        d.command_async(p.CMD_DO_SET_SERVO, 9, 1900, name="kick", on_done=done.append)
+        rover.link.inbox.clear()  # the rover's own ACK (to us) is dropped
+        rover.send(rover.mav.command_ack_encode(p.CMD_DO_SET_SERVO, result, 0, 0, ts, tc))
+        d.poll(clock())
+        ours = ts in (0, 255) and tc in (0, 191)
+        assert done == ([result] if ours else [])
+        assert d.status().counters.get("ignored_ack_for_other", 0) == (0 if ours else 1)
+    finally:
+        d.close()
+
+
 def test_an_estop_is_not_confirmed_by_another_gcs_disarm_ack(sim_rover):
     clock, rover, d = make(sim_rover, estop_repeats=1)
     try:
