@@ -98,9 +98,10 @@ def test_rc_override_message_fields(rig):
     run(d, VEL, 5)
     m = v.last_motion("RC_CHANNELS_OVERRIDE")
     assert (m["target_system"], m["target_component"]) == (1, 1)
-    assert m["chan3_raw"] == 1600  # throttle 0.3 / 1.2 of 400
-    assert m["chan4_raw"] == round(1500 + 0.2 / 1.2 * 400)  # lateral right
-    assert m["chan1_raw"] == round(1500 - 0.5 / 3.0 * 400)  # steering left (counter-clockwise)
+    # ArduPilot's control_in (pwm_to_angle_dz_trim, C++ integer division), hand-computed:
+    assert m["chan3_raw"] == 1623  # throttle 25 %: 100 * (1623 - 1530) / 370 = 25.1 -> 25 (1622: 24)
+    assert m["chan4_raw"] == 1568  # lateral right 0.2 / 1.2 = 16.7 %: 100 * 68 / 400 = 17 (1567: 16)
+    assert m["chan1_raw"] == 1408  # steering left -750 cd: 4500 * (1408 - 1470) / 370 = -754 (1409: -741)
     assert m["chan2_raw"] == 0xFFFF
 
 
@@ -136,6 +137,25 @@ def test_lateral_motion_per_firmware_and_mode(rig, firmware, motion, strafes):
         assert vel.vy == pytest.approx(0.5, abs=0.03) and abs(vel.vx) < 0.03
     else:
         assert abs(vel.vy) < 0.03  # ArduPilot Rover cannot strafe in GUIDED
+
+
+@pytest.mark.parametrize("drive_type, omega", [(0, 1.5), (3, -1.5)])
+def test_the_fake_vehicle_reverses_steering_when_backing_up_as_ardupilot(rig, drive_type, omega):
+    """The fake vehicle has ArduPilot's PILOT_STEER_TYPE 0: a drive set for 3 turns it the wrong
+    way while reversing (vx -0.6, omega +1.5 asked)."""
+    v, d = rig.pair(vehicle={"pilot_steer_type": 0}, rc={"pilot_steer_type": drive_type},
+                    limits={"max_accel": 100.0, "max_angular_accel": 100.0})  # fmt: skip
+    run(d, BodyVelocity(-0.6, 0.0, 1.5), 5)
+    assert v.target == pytest.approx((-0.6, 0.0, omega))
+
+
+def test_default_connection_listens_where_sitl_and_routers_send():
+    cfg = MavlinkDriveConfig()
+    assert cfg.connection == "udpin:127.0.0.1:14550"  # MAVProxy --out 127.0.0.1:14550, mavlink-router
+    from modlearn_hw_mavlink.vehicle import vehicle_address
+
+    assert vehicle_address(cfg.connection) == "udpout:127.0.0.1:14550"  # the fake vehicle sends there
+    assert vehicle_address("tcp:127.0.0.1:5760") == "tcpin:127.0.0.1:5760"  # bare SITL listens on 5760
 
 
 def test_manual_control_on_ardupilot_rover_is_refused_with_the_reason():
