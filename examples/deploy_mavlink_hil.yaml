@@ -6,8 +6,8 @@
 #   modlearn train examples/passing.yaml --max-trials 200 --run-dir /tmp/r --quiet
 #   modlearn deploy examples/deploy_mavlink_hil.yaml --run /tmp/r --emulate
 #
-# On a real robot: the autopilot's link (udpout:192.168.x.y:14550, or /dev/ttyACM0 with baud),
-# ArduPilot Rover with an omni FRAME_CLASS, SYSID_MYGCS = source_system, and a camera perception.
+# On a real robot: the autopilot's link (udpin:0.0.0.0:14550 where a router or MAVProxy sends to this computer, or /dev/ttyACM0 with baud),
+# ArduPilot Rover with an omni FRAME_CLASS, SYSID_MYGCS (MAV_GCS_SYSID on 4.6+) = source_system, PILOT_STEER_TYPE as rc.pilot_steer_type, and a camera perception.
 rate_hz: 30
 episodes: 3
 duration_s: 60
