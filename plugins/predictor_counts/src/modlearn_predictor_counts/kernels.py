@@ -122,16 +122,47 @@ def _grow(col, at, found, n, fill):
 
 
 @njit(cache=True)
-def add_batch(rkey, rn, rsingle, ekey, ecount, ersum, rsum, rsum2, pair, edge, r, n_states):
-    """Fold a batch of transitions (``pair`` = s*A+a, ``edge`` = its edge key, ``r`` its reward, in
-    arrival order) into the sorted tables; returns new arrays (rkey, rn, rsingle, ekey, ecount,
-    ersum, rsum, rsum2) and whether an edge or a pair was new. The tables passed are not modified
-    (a planning model handed out keeps viewing them).
+def model(rkey, rn, ekey, ecount, ersum, n_states):
+    """The planning model's edge arrays of the tables: each edge's probability (eq. 1,
+    n(s,a,s',terminal) / n(s,a)) and mean reward (eq. 2, its reward sum / n(s,a,s',terminal)).
+    The edges of a pair are contiguous and the pairs are in ``rkey``'s order."""
+    n_e = len(ekey)
+    prob, reward = np.empty(n_e, np.float64), np.empty(n_e, np.float64)
+    i = 0
+    for e in range(n_e):
+        while rkey[i] != ekey[e] // (2 * n_states):
+            i += 1
+        prob[e] = ecount[e] / rn[i]  # eq. 1
+        reward[e] = ersum[e] / ecount[e]  # eq. 2
+    return prob, reward
+
+
+@njit(cache=True)
+def update(log_s, log_a, log_s2, log_r, log_term, n_log, rkey, rn, rsingle, ekey, ecount, ersum, rsum, rsum2,
+           s, a, s2, r, terminal, n_states, n_actions):  # fmt: skip
+    """``CountsPredictor.update`` of a checked batch (s, a, s', r, terminal in arrival order):
+
+    * writes it into the log's columns at rows ``n_log:`` (they have room; cast to their dtypes);
+    * folds it into the sorted tables, returning new arrays (rkey, rn, rsingle, ekey, ecount,
+      ersum, rsum, rsum2): the tables passed are not modified (a planning model handed out keeps
+      viewing them);
+    * returns the planning model's new ``prob`` and ``reward`` of the new tables (:func:`model`)
+      and whether a pair or an edge was new (the model's structure changed).
 
     The float sums keep their order: ``ersum`` adds each edge's batch sum (its rewards added in
     arrival order from 0.0, as ``np.bincount`` adds them) to the old sum; ``rsum`` and ``rsum2``
     add one transition at a time in arrival order (as ``np.add.at`` does)."""
-    m = len(edge)
+    m = len(s)
+    pair = np.empty(m, np.int64)  # s*A+a
+    edge = np.empty(m, np.int64)  # ((s*A+a)*S+s')*2+terminal
+    for t in range(m):
+        log_s[n_log + t] = s[t]
+        log_a[n_log + t] = a[t]
+        log_s2[n_log + t] = s2[t]
+        log_r[n_log + t] = r[t]
+        log_term[n_log + t] = terminal[t]
+        pair[t] = s[t] * n_actions + a[t]
+        edge[t] = (pair[t] * n_states + s2[t]) * 2 + (1 if terminal[t] else 0)
     uk = np.unique(edge)  # the batch's edges, sorted
     u = len(uk)
     at_u = np.empty(m, np.int64)  # each transition's edge among uk
@@ -145,19 +176,19 @@ def add_batch(rkey, rn, rsingle, ekey, ecount, ersum, rsum, rsum2, pair, edge, r
     # the edges: n(s,a,s',terminal) and the batch's reward sum add; a new edge is a new row
     at, found, n_e = _rows(ekey, uk)
     zeros = np.zeros(u, np.float64)
-    k2 = _grow(ekey, at, found, n_e, uk)
-    c2 = _grow(ecount, at, found, n_e, ucount)
-    s2 = _grow(ersum, at, found, n_e, usum)
-    rs2 = _grow(rsum, at, found, n_e, zeros)
-    rq2 = _grow(rsum2, at, found, n_e, zeros)
+    e_key = _grow(ekey, at, found, n_e, uk)
+    e_count = _grow(ecount, at, found, n_e, ucount)
+    e_rsum = _grow(ersum, at, found, n_e, usum)
+    e_m1 = _grow(rsum, at, found, n_e, zeros)
+    e_m2 = _grow(rsum2, at, found, n_e, zeros)
     for q in range(u):
         if found[q]:
-            c2[at[q]] += ucount[q]
-            s2[at[q]] += usum[q]
+            e_count[at[q]] += ucount[q]
+            e_rsum[at[q]] += usum[q]
     for t in range(m):  # the reward moments, one transition at a time in arrival order
         j = at[at_u[t]]
-        rs2[j] += r[t]
-        rq2[j] += r[t] * r[t]
+        e_m1[j] += r[t]
+        e_m2[j] += r[t] * r[t]
     # the pairs: n(s, a) adds the batch's visits
     up = np.unique(pair)
     v = len(up)
@@ -165,16 +196,17 @@ def add_batch(rkey, rn, rsingle, ekey, ecount, ersum, rsum, rsum2, pair, edge, r
     for t in range(m):
         pcount[index(up, pair[t])] += 1
     pat, pfound, n_r = _rows(rkey, up)
-    rk2 = _grow(rkey, pat, pfound, n_r, up)
-    rn2 = _grow(rn, pat, pfound, n_r, pcount)
-    single2 = _grow(rsingle, pat, pfound, n_r, np.zeros(v, np.int64))
+    p_key = _grow(rkey, pat, pfound, n_r, up)
+    p_n = _grow(rn, pat, pfound, n_r, pcount)
+    p_single = _grow(rsingle, pat, pfound, n_r, np.zeros(v, np.int64))
     for q in range(v):
         if pfound[q]:
-            rn2[pat[q]] += pcount[q]
+            p_n[pat[q]] += pcount[q]
     # outcomes (s', terminal) seen exactly once, per pair (Good-Turing): in or out of the count
     for q in range(u):
-        new = c2[at[q]]
+        new = e_count[at[q]]
         change = (1 if new == 1 else 0) - (1 if new - ucount[q] == 1 else 0)
         if change != 0:
-            single2[index(rk2, uk[q] // (2 * n_states))] += change
-    return rk2, rn2, single2, k2, c2, s2, rs2, rq2, n_e > len(ekey), n_r > len(rkey)
+            p_single[index(p_key, uk[q] // (2 * n_states))] += change
+    prob, reward = model(p_key, p_n, e_key, e_count, e_rsum, n_states)
+    return p_key, p_n, p_single, e_key, e_count, e_rsum, e_m1, e_m2, prob, reward, n_e > len(ekey) or n_r > len(rkey)

@@ -55,8 +55,8 @@ class _Log:
         self.cols = {k: np.empty(capacity, dt) for k, dt in self.dtypes.items()}
         self.n = 0
 
-    def append(self, **cols: np.ndarray) -> None:
-        m = len(cols["s"])
+    def reserve(self, m: int) -> None:
+        """Make room for ``m`` more transitions (the capacity at least doubles when it grows)."""
         need = self.n + m
         cap = len(self.cols["s"])
         if need > cap:
@@ -65,9 +65,15 @@ class _Log:
                 grown = np.empty(cap, arr.dtype)
                 grown[: self.n] = arr[: self.n]
                 self.cols[k] = grown
+
+    def append(self, **cols: np.ndarray) -> None:
+        """Append columns (what :meth:`CountsPredictor.load` restores; an update's batch is
+        written by :func:`kernels.update`)."""
+        m = len(cols["s"])
+        self.reserve(m)
         for k, v in cols.items():
-            self.cols[k][self.n : need] = v
-        self.n = need
+            self.cols[k][self.n : self.n + m] = v
+        self.n += m
 
     def view(self, name: str) -> np.ndarray:
         return self.cols[name][: self.n]
@@ -156,8 +162,11 @@ class CountsPredictor(Predictor):
         self._ersum = np.zeros(0, np.float64)
         self._rsum = np.zeros(0, np.float64)
         self._rsum2 = np.zeros(0, np.float64)
+        # the planning model's edge arrays of these tables (eq. 1, 2; kernels.model), new arrays at each update
+        self._prob = np.zeros(0, np.float64)
+        self._reward = np.zeros(0, np.float64)
         self._model: PlanningModel | None = None
-        self._structure: tuple | None = None  # cached (row_state, row_action, indptr, next_state, terminal, deg)
+        self._structure: tuple | None = None  # cached (row_state, row_action, indptr, next_state, terminal)
 
     # --- experience ---------------------------------------------------------------------------
 
@@ -166,20 +175,17 @@ class CountsPredictor(Predictor):
                                           reward, terminal)  # fmt: skip
         if len(s) == 0:
             return
-        self._log.append(s=s, a=a, s2=s2, r=r, term=t)
-        self._add_to_tables(s, a, s2, r, t)
-
-    def _add_to_tables(self, s, a, s2, r, t) -> None:
-        """Fold a batch into the count tables (:func:`kernels.add_batch`: new arrays, the float
-        sums in the order described there)."""
-        S, A = self.n_states, self.n_actions
-        pair = s * A + a
-        ekey = (pair * S + s2) * 2 + t
-        tables = (self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum, self._rsum, self._rsum2)
-        *tables, new_edges, new_rows = _kernels().add_batch(*tables, pair, ekey, r, S)
-        self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum, self._rsum, self._rsum2 = tables
+        # one kernel (kernels.update): the batch into the log, the tables and the model's prob and reward
+        # as new arrays, the float sums in the order described there
+        log = self._log
+        log.reserve(len(s))
+        (self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum, self._rsum, self._rsum2,
+         self._prob, self._reward, new_keys) = _kernels().update(
+            *log.cols.values(), log.n, self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum,
+            self._rsum, self._rsum2, s, a, s2, r, t, self.n_states, self.n_actions)  # fmt: skip
+        log.n += len(s)
         self._model = None
-        if new_edges or new_rows:
+        if new_keys:
             self._structure = None
 
     @property
@@ -285,7 +291,6 @@ class CountsPredictor(Predictor):
             indptr[0], indptr[-1] = 0, E
             indptr[1:-1] = starts
             row_state = self._rkey // A
-            deg = np.diff(indptr)
             # x % n as x - (x // n) * n: numpy's int64 modulo is several times slower
             self._structure = (
                 row_state,
@@ -293,28 +298,24 @@ class CountsPredictor(Predictor):
                 indptr,
                 (ekey >> 1) - erow * S,
                 (ekey & 1).astype(bool),
-                deg,
             )
-        row_state, row_action, indptr, next_state, terminal, deg = self._structure
-        prob = self._ecount / np.repeat(self._rn, deg)  # eq. 1
-        reward = self._ersum / self._ecount  # eq. 2
-        self._model = PlanningModel(S, A, row_state, row_action, indptr, next_state, prob, reward, terminal,
-                                    row_visits=self._rn)  # fmt: skip
+        row_state, row_action, indptr, next_state, terminal = self._structure
+        # eq. 1 and 2: self._prob, self._reward, computed by the update (kernels.model)
+        self._model = PlanningModel(S, A, row_state, row_action, indptr, next_state, self._prob, self._reward,
+                                    terminal, row_visits=self._rn)  # fmt: skip
         return self._model
 
     # --- memory ---------------------------------------------------------------------------------
 
     def nbytes(self) -> dict[str, int]:
         """Bytes held, by part: the log's arrays (``log``; ``log_used`` of them hold transitions),
-        the count tables, the cached planning model's arrays (all numpy arrays, exactly)."""
+        the count tables, the planning model's arrays (its prob and reward, its structure when cached;
+        all numpy arrays, exactly)."""
         tables = sum(x.nbytes for x in (self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum,
                                         self._rsum, self._rsum2))  # fmt: skip
-        model = 0
-        if self._model is not None:
-            m = self._model
-            model = sum(
-                x.nbytes for x in (m.row_state, m.row_action, m.indptr, m.next_state, m.prob, m.reward, m.terminal)
-            )
+        model = self._prob.nbytes + self._reward.nbytes  # kept with the tables, built by the update
+        if self._structure is not None:
+            model += sum(x.nbytes for x in self._structure)
         return {
             "log": self._log.nbytes,
             "log_used": self._log.n * 14,
@@ -401,3 +402,4 @@ class CountsPredictor(Predictor):
         self._rsum, self._rsum2 = arrays["rsum"], arrays["rsum2"]
         once = np.searchsorted(rkey, erow[ecount == 1])  # outcomes seen exactly once, per pair
         self._rsingle = np.bincount(once, minlength=len(rkey)).astype(np.int64)
+        self._prob, self._reward = _kernels().model(rkey, rn, ekey, ecount, ersum, S)
