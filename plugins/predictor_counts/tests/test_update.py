@@ -1,5 +1,5 @@
-"""update()'s table kernel (kernels.add_batch) against the numpy update it replaced
-(update_oracle.py): the same tables, bit for bit, batch after batch."""
+"""update()'s kernel (kernels.update) against the numpy update it replaced (update_oracle.py):
+the same tables, log and planning model arrays, bit for bit, batch after batch."""
 
 import copy
 import importlib.util
@@ -26,18 +26,28 @@ def test_the_kernel_builds_the_tables_of_the_numpy_update(n_states, n_actions, d
                     rewards, st.booleans())  # fmt: skip
     pred = CountsPredictor(n_states=n_states, n_actions=n_actions)
     oracle = copy.deepcopy(pred)
+    log = {k: v.copy() for k, v in pred.experience().items()}
     for batch in data.draw(st.lists(st.lists(row, min_size=1, max_size=30), min_size=1, max_size=5), label="batches"):
         cols = [np.array(c) for c in zip(*batch, strict=True)]
         before = {k: getattr(pred, k).copy() for k in TABLES}
         held = {k: getattr(pred, k) for k in TABLES}
         model = pred.planning_model()
-        oracle.planning_model()
+        held_model = [x.copy() for x in (model.prob, model.reward)]
+        oracle.planning_model()  # caches its structure, which a new key drops
         pred.update(*cols)
         s, a, s2 = (c.astype(np.int64) for c in cols[:3])
-        update_oracle.add_to_tables(oracle, s, a, s2, cols[3].astype(np.float64), cols[4].astype(bool))
+        r, t = cols[3].astype(np.float64), cols[4].astype(bool)
+        update_oracle.add_to_tables(oracle, s, a, s2, r, t)
+        log = update_oracle.append_to_log(log, s, a, s2, r, t)
         for k in TABLES:
             got, want = getattr(pred, k), getattr(oracle, k)
             assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), k
             assert np.array_equal(held[k], before[k]), f"{k}: the old table was modified"
         assert (pred._structure is None) == (oracle._structure is None)  # dropped when a key was new
         assert np.array_equal(model.row_visits, before["_rn"])  # the model handed out is unchanged
+        assert all(np.array_equal(x, y) for x, y in zip((model.prob, model.reward), held_model, strict=True))
+        for k, col in pred.experience().items():
+            assert col.dtype == log[k].dtype and col.tobytes() == log[k].tobytes(), f"log {k}"
+        new_model = pred.planning_model()
+        for got, want in zip((new_model.prob, new_model.reward), update_oracle.model_arrays(oracle), strict=True):
+            assert got.dtype == want.dtype and got.tobytes() == want.tobytes()

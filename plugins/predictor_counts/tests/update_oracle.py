@@ -1,6 +1,7 @@
-"""The count tables' update as it was before its numba kernel (``kernels.add_batch``, issue 19),
+"""The count predictor's update as it was before its numba kernel (``kernels.update``, issue 19),
 kept as the test oracle: ``np.unique``, ``np.bincount``, a sorted merge and ``np.add.at`` on a
-predictor's tables, the float sums in their order."""
+predictor's tables, the float sums in their order; the log's columns assigned by numpy; the
+planning model's eq. 1 and 2 in numpy."""
 
 from __future__ import annotations
 
@@ -62,3 +63,20 @@ def add_to_tables(self, s, a, s2, r, t) -> None:
     self._model = None
     if new_edges or new_rows:
         self._structure = None
+
+
+def append_to_log(log_cols: dict[str, np.ndarray], s, a, s2, r, t) -> dict[str, np.ndarray]:
+    """The old ``_Log.append``'s result: each column with the batch assigned by numpy (cast to its dtype)."""
+    out = {}
+    for k, v in zip(("s", "a", "s2", "r", "term"), (s, a, s2, r, t), strict=True):
+        col = np.empty(len(log_cols[k]) + len(v), log_cols[k].dtype)
+        col[: len(log_cols[k])], col[len(log_cols[k]) :] = log_cols[k], v
+        out[k] = col
+    return out
+
+
+def model_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+    """The old ``planning_model``'s prob (eq. 1) and reward (eq. 2) of ``self``'s tables."""
+    erow = self._ekey // (2 * self.n_states)
+    deg = np.diff(np.searchsorted(erow, self._rkey, side="left").tolist() + [len(erow)])
+    return self._ecount / np.repeat(self._rn, deg), self._ersum / self._ecount
