@@ -243,12 +243,15 @@ def transition_batch(
     if not (len(a) == len(s2) == len(r) == len(t) == len(s)):
         raise ValueError(f"{owner}: state, action, next_state, reward, terminal differ in length")
     if len(s):
-        # one reduction per check: seen as unsigned, a negative int64 is above every range's end
-        if max(s.view(np.uint64).max(), s2.view(np.uint64).max()) >= n_states:
+        # one pass per check: seen as unsigned, a negative int64 is above every range's end. The
+        # largest value by argmax and the finite ones counted: on a trial's few transitions, a
+        # reduction (max, all) costs several times more
+        us, us2, ua = s.view(np.uint64), s2.view(np.uint64), a.view(np.uint64)
+        if max(us[us.argmax()], us2[us2.argmax()]) >= n_states:
             raise ValueError(f"{owner}: a state is outside range({n_states})")
-        if a.view(np.uint64).max() >= n_actions:
+        if ua[ua.argmax()] >= n_actions:
             raise ValueError(f"{owner}: an action is outside range({n_actions})")
-        if not np.isfinite(r).all():
+        if np.count_nonzero(np.isfinite(r)) < len(r):
             raise ValueError(f"{owner}: rewards must be finite")
     return s, a, s2, r, t
 
