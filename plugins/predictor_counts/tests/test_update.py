@@ -1,9 +1,9 @@
 """update()'s kernel (kernels.update) against the numpy update it replaced (update_oracle.py):
 the same tables, log and planning model arrays, bit for bit, batch after batch."""
 
-import copy
 import importlib.util
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 from hypothesis import given, settings
@@ -25,7 +25,8 @@ def test_the_kernel_builds_the_tables_of_the_numpy_update(n_states, n_actions, d
     row = st.tuples(st.integers(0, n_states - 1), st.integers(0, n_actions - 1), st.integers(0, n_states - 1),
                     rewards, st.booleans())  # fmt: skip
     pred = CountsPredictor(n_states=n_states, n_actions=n_actions)
-    oracle = copy.deepcopy(pred)
+    # the oracle's tables: one array per column, as the numpy update kept them
+    oracle = SimpleNamespace(n_states=n_states, n_actions=n_actions, **{k: getattr(pred, k).copy() for k in TABLES})
     log = {k: v.copy() for k, v in pred.experience().items()}
     for batch in data.draw(st.lists(st.lists(row, min_size=1, max_size=30), min_size=1, max_size=5), label="batches"):
         cols = [np.array(c) for c in zip(*batch, strict=True)]
@@ -33,7 +34,7 @@ def test_the_kernel_builds_the_tables_of_the_numpy_update(n_states, n_actions, d
         held = {k: getattr(pred, k) for k in TABLES}
         model = pred.planning_model()
         held_model = [x.copy() for x in (model.prob, model.reward)]
-        oracle.planning_model()  # caches its structure, which a new key drops
+        oracle._structure = "cached"  # the numpy update drops it when a key is new, as update() drops pred's
         pred.update(*cols)
         s, a, s2 = (c.astype(np.int64) for c in cols[:3])
         r, t = cols[3].astype(np.float64), cols[4].astype(bool)

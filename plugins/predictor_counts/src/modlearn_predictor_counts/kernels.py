@@ -1,11 +1,16 @@
-"""numba kernels of the count predictor's scalar queries. Imported on first use, so that
-registering the plugin stays fast; compiled once and cached on disk (``cache=True``).
+"""numba kernels of the count predictor: its update and its scalar queries. Imported on first use,
+so that registering the plugin stays fast; compiled once and cached on disk (``cache=True``).
 
-They read the predictor's one set of sorted tables (no copy of them is made): pairs ``rkey``
-(``s*A+a``) with n(s,a) ``rn`` and the outcomes seen once there ``rsingle``; edges ``ekey``
-(``((s*A+a)*S+s')*2+terminal``) with n(s,a,s',terminal) ``ecount`` and the reward moments
-``rsum``/``rsum2``. The arithmetic is that of :class:`~modlearn_predictor_counts.CountsPredictor`'s
-methods operation for operation (no ``fastmath``), so the floats are the same.
+They work on the predictor's one set of sorted tables, three 2-D arrays whose rows are its columns
+(few arrays cross the numba boundary; each row is a contiguous view):
+
+* ``pairs`` (int64, 3 x K): ``s*A+a`` (sorted), n(s,a), the outcomes (s', terminal) seen once there;
+* ``edges`` (int64, 2 x E): ``((s*A+a)*S+s')*2+terminal`` (sorted), n(s,a,s',terminal);
+* ``sums`` (float64, 3 x E): the reward sum as each batch added it (eq. 2's), the sums of r and
+  r^2 added one transition at a time (the reward moments of ``transition_prob``).
+
+The arithmetic is that of :class:`~modlearn_predictor_counts.CountsPredictor`'s methods and of
+the numpy code they replaced operation for operation (no ``fastmath``), so the floats are the same.
 """
 
 from __future__ import annotations
@@ -15,6 +20,11 @@ import math
 import numpy as np
 
 from numba import njit
+
+#: the rows of the tables
+KEY, N, SINGLE = 0, 1, 2  # pairs
+COUNT = 1  # edges (and KEY)
+BATCH_SUM, RSUM, RSUM2 = 0, 1, 2  # sums
 
 
 @njit(cache=True, inline="always")
@@ -57,25 +67,25 @@ def usual(r, ne, rsum, rsum2, scale2):
 
 
 @njit(cache=True)
-def score(rkey, rn, rsingle, ekey, ecount, rsum, rsum2, n_states, n_actions, s, a, s2, terminal, reward,
+def score(pairs, edges, sums, n_states, n_actions, s, a, s2, terminal, reward,
           p_unseen, dirichlet, alpha, mass, mix, floor, scale2):  # fmt: skip
     """(prob, visits, novelty, stay_prob) of one transition (see ``CountsPredictor.score``): three
     binary searches (the pair, the edge, the no-change edge unless it is the same one)."""
     k = s * n_actions + a
-    i = index(rkey, k)
+    i = index(pairs[KEY], k)
     if i < 0:
         return p_unseen, 0.0, 1.0, p_unseen
-    n = rn[i]
-    novelty = (rsingle[i] + 1.0) / (n + 1.0)  # Good-Turing's unseen mass, (n1 + 1) / (n + 1)
+    n = pairs[N, i]
+    novelty = (pairs[SINGLE, i] + 1.0) / (n + 1.0)  # Good-Turing's unseen mass, (n1 + 1) / (n + 1)
     base = k * n_states
-    j = index(ekey, (base + s2) * 2 + (1 if terminal else 0))
-    ne = ecount[j] if j >= 0 else 0
+    j = index(edges[KEY], (base + s2) * 2 + (1 if terminal else 0))
+    ne = edges[COUNT, j] if j >= 0 else 0
     p = smooth(ne, n, dirichlet, alpha, mass, mix, floor)  # eq. 1 with the prior
     if ne:
-        p *= usual(reward, ne, rsum[j], rsum2[j], scale2)
+        p *= usual(reward, ne, sums[RSUM, j], sums[RSUM2, j], scale2)
     if s2 != s or terminal:  # else the no-change edge is this one
-        js = index(ekey, (base + s) * 2)
-        ne = ecount[js] if js >= 0 else 0
+        js = index(edges[KEY], (base + s) * 2)
+        ne = edges[COUNT, js] if js >= 0 else 0
     stay = smooth(ne, n, dirichlet, alpha, mass, mix, floor)
     return p, float(n), novelty, stay
 
@@ -104,54 +114,54 @@ def _rows(keys, new_keys):
 
 
 @njit(cache=True)
-def _grow(col, at, found, n, fill):
-    """A new column of length ``n``: ``col``'s rows, with ``fill[q]`` inserted at row ``at[q]`` for
-    each new key q (not ``found``); the old rows are copied in blocks."""
-    out = np.empty(n, col.dtype)
+def _grow(table, at, found, n):
+    """A new table of ``n`` columns: ``table``'s columns, with a column of zeros inserted at
+    ``at[q]`` for each new key q (not ``found``); the old columns are copied in blocks."""
+    out = np.empty((table.shape[0], n), table.dtype)
     i = o = 0
     for q in range(len(at)):
         if not found[q]:
             block = at[q] - o
-            out[o : o + block] = col[i : i + block]
+            out[:, o : o + block] = table[:, i : i + block]
             i += block
             o += block
-            out[o] = fill[q]
+            out[:, o] = 0
             o += 1
-    out[o:] = col[i:]
+    out[:, o:] = table[:, i:]
     return out
 
 
 @njit(cache=True)
-def model(rkey, rn, ekey, ecount, ersum, n_states):
-    """The planning model's edge arrays of the tables: each edge's probability (eq. 1,
+def model(pairs, edges, sums, n_states):
+    """The planning model's edge arrays of the tables, (2 x E): each edge's probability (eq. 1,
     n(s,a,s',terminal) / n(s,a)) and mean reward (eq. 2, its reward sum / n(s,a,s',terminal)).
-    The edges of a pair are contiguous and the pairs are in ``rkey``'s order."""
-    n_e = len(ekey)
-    prob, reward = np.empty(n_e, np.float64), np.empty(n_e, np.float64)
+    The edges of a pair are contiguous and the pairs are in the same order."""
+    n_e = edges.shape[1]
+    out = np.empty((2, n_e), np.float64)
     i = 0
     for e in range(n_e):
-        while rkey[i] != ekey[e] // (2 * n_states):
+        while pairs[KEY, i] != edges[KEY, e] // (2 * n_states):
             i += 1
-        prob[e] = ecount[e] / rn[i]  # eq. 1
-        reward[e] = ersum[e] / ecount[e]  # eq. 2
-    return prob, reward
+        out[0, e] = edges[COUNT, e] / pairs[N, i]  # eq. 1
+        out[1, e] = sums[BATCH_SUM, e] / edges[COUNT, e]  # eq. 2
+    return out
 
 
 @njit(cache=True)
-def update(log_s, log_a, log_s2, log_r, log_term, n_log, rkey, rn, rsingle, ekey, ecount, ersum, rsum, rsum2,
-           s, a, s2, r, terminal, n_states, n_actions):  # fmt: skip
+def update(log_s, log_a, log_s2, log_r, log_term, n_log, pairs, edges, sums, s, a, s2, r, terminal,
+           n_states, n_actions):  # fmt: skip
     """``CountsPredictor.update`` of a checked batch (s, a, s', r, terminal in arrival order):
 
     * writes it into the log's columns at rows ``n_log:`` (they have room; cast to their dtypes);
-    * folds it into the sorted tables, returning new arrays (rkey, rn, rsingle, ekey, ecount,
-      ersum, rsum, rsum2): the tables passed are not modified (a planning model handed out keeps
-      viewing them);
-    * returns the planning model's new ``prob`` and ``reward`` of the new tables (:func:`model`)
-      and whether a pair or an edge was new (the model's structure changed).
+    * folds it into the tables, returning new ones (pairs, edges, sums): the tables passed are not
+      modified (a planning model handed out keeps viewing them);
+    * returns the planning model's new prob and reward of the new tables (:func:`model`) and
+      whether a pair or an edge was new (the model's structure changed).
 
-    The float sums keep their order: ``ersum`` adds each edge's batch sum (its rewards added in
-    arrival order from 0.0, as ``np.bincount`` adds them) to the old sum; ``rsum`` and ``rsum2``
-    add one transition at a time in arrival order (as ``np.add.at`` does)."""
+    The float sums keep their order: ``BATCH_SUM`` adds each edge's batch sum (its rewards added
+    in arrival order from 0.0, as ``np.bincount`` adds them) to the old sum; ``RSUM`` and ``RSUM2``
+    add one transition at a time in arrival order (as ``np.add.at`` does). A new edge starts at 0
+    (0.0 + x is x: a sum from 0.0 is never -0.0)."""
     m = len(s)
     pair = np.empty(m, np.int64)  # s*A+a
     edge = np.empty(m, np.int64)  # ((s*A+a)*S+s')*2+terminal
@@ -173,40 +183,33 @@ def update(log_s, log_a, log_s2, log_r, log_term, n_log, rkey, rn, rsingle, ekey
         at_u[t] = q
         ucount[q] += 1
         usum[q] += r[t]
-    # the edges: n(s,a,s',terminal) and the batch's reward sum add; a new edge is a new row
-    at, found, n_e = _rows(ekey, uk)
-    zeros = np.zeros(u, np.float64)
-    e_key = _grow(ekey, at, found, n_e, uk)
-    e_count = _grow(ecount, at, found, n_e, ucount)
-    e_rsum = _grow(ersum, at, found, n_e, usum)
-    e_m1 = _grow(rsum, at, found, n_e, zeros)
-    e_m2 = _grow(rsum2, at, found, n_e, zeros)
+    # the edges: n(s,a,s',terminal) and the batch's reward sum add; a new edge is a new column
+    at, found, n_e = _rows(edges[KEY], uk)
+    new_edges, new_sums = _grow(edges, at, found, n_e), _grow(sums, at, found, n_e)
     for q in range(u):
-        if found[q]:
-            e_count[at[q]] += ucount[q]
-            e_rsum[at[q]] += usum[q]
+        j = at[q]
+        new_edges[KEY, j] = uk[q]
+        new_edges[COUNT, j] += ucount[q]
+        new_sums[BATCH_SUM, j] += usum[q]
     for t in range(m):  # the reward moments, one transition at a time in arrival order
         j = at[at_u[t]]
-        e_m1[j] += r[t]
-        e_m2[j] += r[t] * r[t]
+        new_sums[RSUM, j] += r[t]
+        new_sums[RSUM2, j] += r[t] * r[t]
     # the pairs: n(s, a) adds the batch's visits
     up = np.unique(pair)
-    v = len(up)
-    pcount = np.zeros(v, np.int64)
+    pcount = np.zeros(len(up), np.int64)
     for t in range(m):
         pcount[index(up, pair[t])] += 1
-    pat, pfound, n_r = _rows(rkey, up)
-    p_key = _grow(rkey, pat, pfound, n_r, up)
-    p_n = _grow(rn, pat, pfound, n_r, pcount)
-    p_single = _grow(rsingle, pat, pfound, n_r, np.zeros(v, np.int64))
-    for q in range(v):
-        if pfound[q]:
-            p_n[pat[q]] += pcount[q]
+    pat, pfound, n_r = _rows(pairs[KEY], up)
+    new_pairs = _grow(pairs, pat, pfound, n_r)
+    for q in range(len(up)):
+        new_pairs[KEY, pat[q]] = up[q]
+        new_pairs[N, pat[q]] += pcount[q]
     # outcomes (s', terminal) seen exactly once, per pair (Good-Turing): in or out of the count
     for q in range(u):
-        new = e_count[at[q]]
-        change = (1 if new == 1 else 0) - (1 if new - ucount[q] == 1 else 0)
+        c = new_edges[COUNT, at[q]]
+        change = (1 if c == 1 else 0) - (1 if c - ucount[q] == 1 else 0)
         if change != 0:
-            p_single[index(p_key, uk[q] // (2 * n_states))] += change
-    prob, reward = model(p_key, p_n, e_key, e_count, e_rsum, n_states)
-    return p_key, p_n, p_single, e_key, e_count, e_rsum, e_m1, e_m2, prob, reward, n_e > len(ekey) or n_r > len(rkey)
+            new_pairs[SINGLE, index(new_pairs[KEY], uk[q] // (2 * n_states))] += change
+    changed = n_e > edges.shape[1] or n_r > pairs.shape[1]
+    return new_pairs, new_edges, new_sums, model(new_pairs, new_edges, new_sums, n_states), changed

@@ -147,26 +147,30 @@ class CountsPredictor(Predictor):
         self._mix = 0.0 if self._dirichlet else 1.0 - cfg.floor * S
         self._scale2 = cfg.reward_scale**2
         self._log = _Log(S, self.n_actions)
-        # The tables, sorted by key. Pairs keyed s*A+a: n(s,a) and the outcomes (s', terminal)
-        # seen exactly once there (Good-Turing's n1).
-        self._rkey = np.zeros(0, np.int64)
-        self._rn = np.zeros(0, np.int64)
-        self._rsingle = np.zeros(0, np.int64)
-        # Edges keyed ((s*A+a)*S+s')*2+terminal: n(s,a,s',terminal); the sum of rewards as each
-        # batch added it (eq. 2's, for planning); the sum of rewards and of their squares added one
-        # transition at a time in arrival order (the reward moments of transition_prob). The two
-        # sums are equal up to the order of float additions within a batch; each keeps its own
-        # order so that results stay what they were.
-        self._ekey = np.zeros(0, np.int64)
-        self._ecount = np.zeros(0, np.int64)
-        self._ersum = np.zeros(0, np.float64)
-        self._rsum = np.zeros(0, np.float64)
-        self._rsum2 = np.zeros(0, np.float64)
-        # the planning model's edge arrays of these tables (eq. 1, 2; kernels.model), new arrays at each update
-        self._prob = np.zeros(0, np.float64)
-        self._reward = np.zeros(0, np.float64)
+        # The tables, sorted by key, as 2-D arrays whose rows are their columns (kernels.py; the
+        # properties below name the rows). Pairs keyed s*A+a: n(s,a) and the outcomes (s', terminal)
+        # seen exactly once there (Good-Turing's n1). Edges keyed ((s*A+a)*S+s')*2+terminal:
+        # n(s,a,s',terminal); the sum of rewards as each batch added it (eq. 2's, for planning);
+        # the sum of rewards and of their squares added one transition at a time in arrival order
+        # (the reward moments of transition_prob). The two sums are equal up to the order of float
+        # additions within a batch; each keeps its own order so that results stay what they were.
+        self._pairs = np.zeros((3, 0), np.int64)
+        self._edges = np.zeros((2, 0), np.int64)
+        self._sums = np.zeros((3, 0), np.float64)
+        # the planning model's prob and reward of these tables (eq. 1, 2; kernels.model), new at each update
+        self._edge_model = np.zeros((2, 0), np.float64)
         self._model: PlanningModel | None = None
         self._structure: tuple | None = None  # cached (row_state, row_action, indptr, next_state, terminal)
+
+    # the tables' rows (views; the order of kernels.py's KEY, N, SINGLE / KEY, COUNT / BATCH_SUM, RSUM, RSUM2)
+    _rkey = property(lambda self: self._pairs[0], doc="pair keys s*A+a, sorted")
+    _rn = property(lambda self: self._pairs[1], doc="n(s, a)")
+    _rsingle = property(lambda self: self._pairs[2], doc="outcomes (s', terminal) seen once at (s, a)")
+    _ekey = property(lambda self: self._edges[0], doc="edge keys ((s*A+a)*S+s')*2+terminal, sorted")
+    _ecount = property(lambda self: self._edges[1], doc="n(s, a, s', terminal)")
+    _ersum = property(lambda self: self._sums[0], doc="reward sum, batch by batch (eq. 2's)")
+    _rsum = property(lambda self: self._sums[1], doc="reward sum, one transition at a time")
+    _rsum2 = property(lambda self: self._sums[2], doc="sum of squared rewards, one transition at a time")
 
     # --- experience ---------------------------------------------------------------------------
 
@@ -179,10 +183,9 @@ class CountsPredictor(Predictor):
         # as new arrays, the float sums in the order described there
         log = self._log
         log.reserve(len(s))
-        (self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum, self._rsum, self._rsum2,
-         self._prob, self._reward, new_keys) = _kernels().update(
-            *log.cols.values(), log.n, self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum,
-            self._rsum, self._rsum2, s, a, s2, r, t, self.n_states, self.n_actions)  # fmt: skip
+        self._pairs, self._edges, self._sums, self._edge_model, new_keys = _kernels().update(
+            *log.cols.values(), log.n, self._pairs, self._edges, self._sums, s, a, s2, r, t, self.n_states, self.n_actions
+        )
         log.n += len(s)
         self._model = None
         if new_keys:
@@ -266,9 +269,9 @@ class CountsPredictor(Predictor):
         computed as those methods do, by one kernel (:func:`kernels.score`) with three binary
         searches in the same tables (the learner calls it once per module per step)."""
         return Score(*_kernels().score(
-            self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._rsum, self._rsum2, self.n_states,
-            self.n_actions, int(t.state), int(t.action), int(t.next_state), bool(t.terminal), float(t.reward),
-            self._p_unseen, self._dirichlet, self._alpha, self._mass, self._mix, self._floor, self._scale2,
+            self._pairs, self._edges, self._sums, self.n_states, self.n_actions, int(t.state), int(t.action),
+            int(t.next_state), bool(t.terminal), float(t.reward), self._p_unseen, self._dirichlet, self._alpha,
+            self._mass, self._mix, self._floor, self._scale2,
         ))  # fmt: skip
 
     # --- the planner's view ---------------------------------------------------------------------
@@ -300,9 +303,9 @@ class CountsPredictor(Predictor):
                 (ekey & 1).astype(bool),
             )
         row_state, row_action, indptr, next_state, terminal = self._structure
-        # eq. 1 and 2: self._prob, self._reward, computed by the update (kernels.model)
-        self._model = PlanningModel(S, A, row_state, row_action, indptr, next_state, self._prob, self._reward,
-                                    terminal, row_visits=self._rn)  # fmt: skip
+        model = self._edge_model  # eq. 1 and 2 (prob, reward), computed by the update (kernels.model)
+        self._model = PlanningModel(S, A, row_state, row_action, indptr, next_state, model[0], model[1], terminal,
+                                    row_visits=self._rn)  # fmt: skip
         return self._model
 
     # --- memory ---------------------------------------------------------------------------------
@@ -311,9 +314,8 @@ class CountsPredictor(Predictor):
         """Bytes held, by part: the log's arrays (``log``; ``log_used`` of them hold transitions),
         the count tables, the planning model's arrays (its prob and reward, its structure when cached;
         all numpy arrays, exactly)."""
-        tables = sum(x.nbytes for x in (self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum,
-                                        self._rsum, self._rsum2))  # fmt: skip
-        model = self._prob.nbytes + self._reward.nbytes  # kept with the tables, built by the update
+        tables = self._pairs.nbytes + self._edges.nbytes + self._sums.nbytes
+        model = self._edge_model.nbytes  # kept with the tables, built by the update
         if self._structure is not None:
             model += sum(x.nbytes for x in self._structure)
         return {
@@ -398,8 +400,8 @@ class CountsPredictor(Predictor):
         self._log.append(
             s=arrays["log_s"], a=arrays["log_a"], s2=arrays["log_s2"], r=arrays["log_r"], term=arrays["log_term"]
         )
-        self._rkey, self._rn, self._ekey, self._ecount, self._ersum = rkey, rn, ekey, ecount, ersum
-        self._rsum, self._rsum2 = arrays["rsum"], arrays["rsum2"]
         once = np.searchsorted(rkey, erow[ecount == 1])  # outcomes seen exactly once, per pair
-        self._rsingle = np.bincount(once, minlength=len(rkey)).astype(np.int64)
-        self._prob, self._reward = _kernels().model(rkey, rn, ekey, ecount, ersum, S)
+        self._pairs = np.stack((rkey, rn, np.bincount(once, minlength=len(rkey)).astype(np.int64)))
+        self._edges = np.stack((ekey, ecount))
+        self._sums = np.stack((ersum, arrays["rsum"], arrays["rsum2"]))
+        self._edge_model = _kernels().model(self._pairs, self._edges, self._sums, S)
