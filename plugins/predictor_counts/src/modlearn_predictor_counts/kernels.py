@@ -116,18 +116,21 @@ def _rows(keys, new_keys):
 @njit(cache=True)
 def _grow(table, at, found, n):
     """A new table of ``n`` columns: ``table``'s columns, with a column of zeros inserted at
-    ``at[q]`` for each new key q (not ``found``); the old columns are copied in blocks."""
+    ``at[q]`` for each new key q (not ``found``); the old columns are copied in blocks, row by row
+    (a 1-D slice copies several times faster than a 2-D one)."""
     out = np.empty((table.shape[0], n), table.dtype)
-    i = o = 0
-    for q in range(len(at)):
-        if not found[q]:
-            block = at[q] - o
-            out[:, o : o + block] = table[:, i : i + block]
-            i += block
-            o += block
-            out[:, o] = 0
-            o += 1
-    out[:, o:] = table[:, i:]
+    for k in range(table.shape[0]):
+        old, new = table[k], out[k]
+        i = o = 0
+        for q in range(len(at)):
+            if not found[q]:
+                block = at[q] - o
+                new[o : o + block] = old[i : i + block]
+                i += block
+                o += block
+                new[o] = 0
+                o += 1
+        new[o:] = old[i:]
     return out
 
 
@@ -140,7 +143,7 @@ def model(pairs, edges, sums, n_states):
     out = np.empty((2, n_e), np.float64)
     i = 0
     for e in range(n_e):
-        while pairs[KEY, i] != edges[KEY, e] // (2 * n_states):
+        while edges[KEY, e] >= (pairs[KEY, i] + 1) * (2 * n_states):  # past pair i's keys (no division)
             i += 1
         out[0, e] = edges[COUNT, e] / pairs[N, i]  # eq. 1
         out[1, e] = sums[BATCH_SUM, e] / edges[COUNT, e]  # eq. 2
