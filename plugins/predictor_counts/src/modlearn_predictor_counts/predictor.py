@@ -55,8 +55,8 @@ class _Log:
         self.cols = {k: np.empty(capacity, dt) for k, dt in self.dtypes.items()}
         self.n = 0
 
-    def append(self, **cols: np.ndarray) -> None:
-        m = len(cols["s"])
+    def reserve(self, m: int) -> None:
+        """Make room for ``m`` more transitions (the capacity at least doubles when it grows)."""
         need = self.n + m
         cap = len(self.cols["s"])
         if need > cap:
@@ -65,9 +65,15 @@ class _Log:
                 grown = np.empty(cap, arr.dtype)
                 grown[: self.n] = arr[: self.n]
                 self.cols[k] = grown
+
+    def append(self, **cols: np.ndarray) -> None:
+        """Append columns (what :meth:`CountsPredictor.load` restores; an update's batch is
+        written by :func:`kernels.update`)."""
+        m = len(cols["s"])
+        self.reserve(m)
         for k, v in cols.items():
-            self.cols[k][self.n : need] = v
-        self.n = need
+            self.cols[k][self.n : self.n + m] = v
+        self.n += m
 
     def view(self, name: str) -> np.ndarray:
         return self.cols[name][: self.n]
@@ -141,23 +147,30 @@ class CountsPredictor(Predictor):
         self._mix = 0.0 if self._dirichlet else 1.0 - cfg.floor * S
         self._scale2 = cfg.reward_scale**2
         self._log = _Log(S, self.n_actions)
-        # The tables, sorted by key. Pairs keyed s*A+a: n(s,a) and the outcomes (s', terminal)
-        # seen exactly once there (Good-Turing's n1).
-        self._rkey = np.zeros(0, np.int64)
-        self._rn = np.zeros(0, np.int64)
-        self._rsingle = np.zeros(0, np.int64)
-        # Edges keyed ((s*A+a)*S+s')*2+terminal: n(s,a,s',terminal); the sum of rewards as each
-        # batch added it (eq. 2's, for planning); the sum of rewards and of their squares added one
-        # transition at a time in arrival order (the reward moments of transition_prob). The two
-        # sums are equal up to the order of float additions within a batch; each keeps its own
-        # order so that results stay what they were.
-        self._ekey = np.zeros(0, np.int64)
-        self._ecount = np.zeros(0, np.int64)
-        self._ersum = np.zeros(0, np.float64)
-        self._rsum = np.zeros(0, np.float64)
-        self._rsum2 = np.zeros(0, np.float64)
+        # The tables, sorted by key, as 2-D arrays whose rows are their columns (kernels.py; the
+        # properties below name the rows). Pairs keyed s*A+a: n(s,a) and the outcomes (s', terminal)
+        # seen exactly once there (Good-Turing's n1). Edges keyed ((s*A+a)*S+s')*2+terminal:
+        # n(s,a,s',terminal); the sum of rewards as each batch added it (eq. 2's, for planning);
+        # the sum of rewards and of their squares added one transition at a time in arrival order
+        # (the reward moments of transition_prob). The two sums are equal up to the order of float
+        # additions within a batch; each keeps its own order so that results stay what they were.
+        self._pairs = np.zeros((3, 0), np.int64)
+        self._edges = np.zeros((2, 0), np.int64)
+        self._sums = np.zeros((3, 0), np.float64)
+        # the planning model's prob and reward of these tables (eq. 1, 2; kernels.model), new at each update
+        self._edge_model = np.zeros((2, 0), np.float64)
         self._model: PlanningModel | None = None
-        self._structure: tuple | None = None  # cached (row_state, row_action, indptr, next_state, terminal, deg)
+        self._structure: tuple | None = None  # cached (row_state, row_action, indptr, next_state, terminal)
+
+    # the tables' rows (views; the order of kernels.py's KEY, N, SINGLE / KEY, COUNT / BATCH_SUM, RSUM, RSUM2)
+    _rkey = property(lambda self: self._pairs[0], doc="pair keys s*A+a, sorted")
+    _rn = property(lambda self: self._pairs[1], doc="n(s, a)")
+    _rsingle = property(lambda self: self._pairs[2], doc="outcomes (s', terminal) seen once at (s, a)")
+    _ekey = property(lambda self: self._edges[0], doc="edge keys ((s*A+a)*S+s')*2+terminal, sorted")
+    _ecount = property(lambda self: self._edges[1], doc="n(s, a, s', terminal)")
+    _ersum = property(lambda self: self._sums[0], doc="reward sum, batch by batch (eq. 2's)")
+    _rsum = property(lambda self: self._sums[1], doc="reward sum, one transition at a time")
+    _rsum2 = property(lambda self: self._sums[2], doc="sum of squared rewards, one transition at a time")
 
     # --- experience ---------------------------------------------------------------------------
 
@@ -166,20 +179,16 @@ class CountsPredictor(Predictor):
                                           reward, terminal)  # fmt: skip
         if len(s) == 0:
             return
-        self._log.append(s=s, a=a, s2=s2, r=r, term=t)
-        self._add_to_tables(s, a, s2, r, t)
-
-    def _add_to_tables(self, s, a, s2, r, t) -> None:
-        """Fold a batch into the count tables (:func:`kernels.add_batch`: new arrays, the float
-        sums in the order described there)."""
-        S, A = self.n_states, self.n_actions
-        pair = s * A + a
-        ekey = (pair * S + s2) * 2 + t
-        tables = (self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum, self._rsum, self._rsum2)
-        *tables, new_edges, new_rows = _kernels().add_batch(*tables, pair, ekey, r, S)
-        self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum, self._rsum, self._rsum2 = tables
+        # one kernel (kernels.update): the batch into the log, the tables and the model's prob and reward
+        # as new arrays, the float sums in the order described there
+        log = self._log
+        log.reserve(len(s))
+        self._pairs, self._edges, self._sums, self._edge_model, new_keys = _kernels().update(
+            *log.cols.values(), log.n, self._pairs, self._edges, self._sums, s, a, s2, r, t, self.n_states, self.n_actions
+        )
+        log.n += len(s)
         self._model = None
-        if new_edges or new_rows:
+        if new_keys:
             self._structure = None
 
     @property
@@ -260,9 +269,9 @@ class CountsPredictor(Predictor):
         computed as those methods do, by one kernel (:func:`kernels.score`) with three binary
         searches in the same tables (the learner calls it once per module per step)."""
         return Score(*_kernels().score(
-            self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._rsum, self._rsum2, self.n_states,
-            self.n_actions, int(t.state), int(t.action), int(t.next_state), bool(t.terminal), float(t.reward),
-            self._p_unseen, self._dirichlet, self._alpha, self._mass, self._mix, self._floor, self._scale2,
+            self._pairs, self._edges, self._sums, self.n_states, self.n_actions, int(t.state), int(t.action),
+            int(t.next_state), bool(t.terminal), float(t.reward), self._p_unseen, self._dirichlet, self._alpha,
+            self._mass, self._mix, self._floor, self._scale2,
         ))  # fmt: skip
 
     # --- the planner's view ---------------------------------------------------------------------
@@ -285,7 +294,6 @@ class CountsPredictor(Predictor):
             indptr[0], indptr[-1] = 0, E
             indptr[1:-1] = starts
             row_state = self._rkey // A
-            deg = np.diff(indptr)
             # x % n as x - (x // n) * n: numpy's int64 modulo is several times slower
             self._structure = (
                 row_state,
@@ -293,12 +301,10 @@ class CountsPredictor(Predictor):
                 indptr,
                 (ekey >> 1) - erow * S,
                 (ekey & 1).astype(bool),
-                deg,
             )
-        row_state, row_action, indptr, next_state, terminal, deg = self._structure
-        prob = self._ecount / np.repeat(self._rn, deg)  # eq. 1
-        reward = self._ersum / self._ecount  # eq. 2
-        self._model = PlanningModel(S, A, row_state, row_action, indptr, next_state, prob, reward, terminal,
+        row_state, row_action, indptr, next_state, terminal = self._structure
+        model = self._edge_model  # eq. 1 and 2 (prob, reward), computed by the update (kernels.model)
+        self._model = PlanningModel(S, A, row_state, row_action, indptr, next_state, model[0], model[1], terminal,
                                     row_visits=self._rn)  # fmt: skip
         return self._model
 
@@ -306,15 +312,12 @@ class CountsPredictor(Predictor):
 
     def nbytes(self) -> dict[str, int]:
         """Bytes held, by part: the log's arrays (``log``; ``log_used`` of them hold transitions),
-        the count tables, the cached planning model's arrays (all numpy arrays, exactly)."""
-        tables = sum(x.nbytes for x in (self._rkey, self._rn, self._rsingle, self._ekey, self._ecount, self._ersum,
-                                        self._rsum, self._rsum2))  # fmt: skip
-        model = 0
-        if self._model is not None:
-            m = self._model
-            model = sum(
-                x.nbytes for x in (m.row_state, m.row_action, m.indptr, m.next_state, m.prob, m.reward, m.terminal)
-            )
+        the count tables, the planning model's arrays (its prob and reward, its structure when cached;
+        all numpy arrays, exactly)."""
+        tables = self._pairs.nbytes + self._edges.nbytes + self._sums.nbytes
+        model = self._edge_model.nbytes  # kept with the tables, built by the update
+        if self._structure is not None:
+            model += sum(x.nbytes for x in self._structure)
         return {
             "log": self._log.nbytes,
             "log_used": self._log.n * 14,
@@ -397,7 +400,8 @@ class CountsPredictor(Predictor):
         self._log.append(
             s=arrays["log_s"], a=arrays["log_a"], s2=arrays["log_s2"], r=arrays["log_r"], term=arrays["log_term"]
         )
-        self._rkey, self._rn, self._ekey, self._ecount, self._ersum = rkey, rn, ekey, ecount, ersum
-        self._rsum, self._rsum2 = arrays["rsum"], arrays["rsum2"]
         once = np.searchsorted(rkey, erow[ecount == 1])  # outcomes seen exactly once, per pair
-        self._rsingle = np.bincount(once, minlength=len(rkey)).astype(np.int64)
+        self._pairs = np.stack((rkey, rn, np.bincount(once, minlength=len(rkey)).astype(np.int64)))
+        self._edges = np.stack((ekey, ecount))
+        self._sums = np.stack((ersum, arrays["rsum"], arrays["rsum2"]))
+        self._edge_model = _kernels().model(self._pairs, self._edges, self._sums, S)
