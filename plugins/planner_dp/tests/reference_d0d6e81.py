@@ -1,7 +1,8 @@
 """The planners ``dp`` and ``dp_robust`` as they were at d0d6e81, before the fast path (the
 compact model rebuilt on every plan, the returns' outcome mixed in as a new model, the returns in
 dicts, acting through a dense Q vector): the reference the tests hold the fast path to, bit for
-bit. Kernels that did not change (sweep, row_q, build_predecessors, rows_sorted) are the package's.
+bit. Kernels that did not change (sweep, build_predecessors, rows_sorted) are the package's; row_q
+(since computed in state order) is kept here as it was.
 """
 
 import numpy as np
@@ -9,6 +10,26 @@ from modlearn import PlanningModel
 from modlearn_planner_dp import kernels as k
 from modlearn_planner_dp.kernels import _backup
 from numba import njit
+
+
+@njit(cache=True)
+def row_q(state_rows, bounds, gdeg, g_rbar, g_succ, g_sp, gamma, V):
+    """Q of every row from V (eq. 3), computed in group order, returned in state order."""
+    K = state_rows.shape[0]
+    qg = np.empty(K, np.float64)
+    e = 0
+    for g in range(gdeg.shape[0]):
+        d = gdeg[g]
+        for r in range(bounds[g], bounds[g + 1]):
+            acc = 0.0
+            for j in range(d):
+                acc += g_sp[e + j] * V[g_succ[e + j]]
+            e += d
+            qg[r] = g_rbar[r] + gamma * acc  # eq. 3
+    q = np.empty(K, np.float64)
+    for k in range(K):
+        q[k] = qg[state_rows[k]]
+    return q
 
 
 @njit(cache=True)
@@ -315,7 +336,7 @@ class OldRobust:
                 if finished:
                     break
             prev_moved = n_moved
-        self._qrow = k.row_q(state_rows, bounds, gdeg, g_rbar, g_succ, g_sp, g, V)
+        self._qrow = row_q(state_rows, bounds, gdeg, g_rbar, g_succ, g_sp, g, V)
         self._state_ptr = state_ptr
         self._row_action = np.ascontiguousarray(ra, np.int64)
         if model.row_visits is not None:

@@ -285,22 +285,16 @@ def worklist(active, has_unknown, g_rbar, g_succ, g_sp, gamma, unknown, V, chang
 
 
 @njit(cache=True)
-def row_q(state_rows, bounds, gdeg, g_rbar, g_succ, g_sp, gamma, V):
-    """Q of every row from V (eq. 3), computed in group order, returned in state order."""
+def row_q(state_rows, g_eptr, g_rbar, g_succ, g_sp, gamma, V):
+    """Q of every row from V (eq. 3), in state order (row k is the compact row ``state_rows[k]``)."""
     K = state_rows.shape[0]
-    qg = np.empty(K, np.float64)
-    e = 0
-    for g in range(gdeg.shape[0]):
-        d = gdeg[g]
-        for r in range(bounds[g], bounds[g + 1]):
-            acc = 0.0
-            for j in range(d):
-                acc += g_sp[e + j] * V[g_succ[e + j]]
-            e += d
-            qg[r] = g_rbar[r] + gamma * acc  # eq. 3
     q = np.empty(K, np.float64)
     for k in range(K):
-        q[k] = qg[state_rows[k]]
+        r = state_rows[k]
+        acc = 0.0
+        for e in range(g_eptr[r], g_eptr[r + 1]):
+            acc += g_sp[e] * V[g_succ[e]]
+        q[k] = g_rbar[r] + gamma * acc  # eq. 3
     return q
 
 
@@ -381,14 +375,24 @@ def fold_returns(ret_key, ret_n, ret_sum, keys, returns):
 @njit(cache=True)
 def row_returns(ret_key, ret_n, ret_sum, row_state, row_action, n_actions, k):
     """Each row's returns from the table of :func:`fold_returns`: the weight m / (m + k) of the
-    returns (m the pair's trials, 0 for a pair not in the table) and their mean (0 without)."""
-    K = row_state.shape[0]
+    returns (m the pair's trials, 0 for a pair not in the table) and their mean (0 without).
+
+    Rows in (state, action) order (the usual case) meet the table in one merge walk; a row
+    before its predecessor finds its place by binary search."""
+    K, n = row_state.shape[0], ret_key.shape[0]
     weight = np.empty(K, np.float64)
     mean = np.empty(K, np.float64)
+    i = 0  # the first table entry >= the previous row's key
+    prev = -1
     for r in range(K):
         key = row_state[r] * n_actions + row_action[r]
-        i = np.searchsorted(ret_key, key)
-        hit = i < ret_key.shape[0] and ret_key[i] == key
+        if key < prev:
+            i = np.searchsorted(ret_key, key)
+        else:
+            while i < n and ret_key[i] < key:
+                i += 1
+        prev = key
+        hit = i < n and ret_key[i] == key
         m = float(ret_n[i]) if hit else 0.0
         total = ret_sum[i] if hit else 0.0
         mean[r] = total / max(m, 1.0)

@@ -123,6 +123,8 @@ class CompactModel:
         self.row_action = np.ascontiguousarray(ra, np.int64)
         self.n_states = model.n_states
         self._pred = None
+        self._sweep_args = (self.active, self.has_unknown, self.bounds, self.gdeg, self.g_rbar, self.g_state,
+                            self.g_succ, self.g_sp)  # fmt: skip
         self.set_values(model, out_w, out_v)
 
     def describes(self, model: PlanningModel) -> bool:
@@ -149,17 +151,9 @@ class CompactModel:
                               self.g_rbar, self.g_sp)  # fmt: skip
 
     def sweep_args(self):
-        """The arrays of one sweep, in the order of ``kernels.sweep``."""
-        return (
-            self.active,
-            self.has_unknown,
-            self.bounds,
-            self.gdeg,
-            self.g_rbar,
-            self.g_state,
-            self.g_succ,
-            self.g_sp,
-        )
+        """The arrays of one sweep, in the order of ``kernels.sweep`` (one tuple per structure:
+        :meth:`set_values` refills ``g_rbar`` and ``g_sp`` in place)."""
+        return self._sweep_args
 
     def backup_args(self):
         """The extra arrays of single-state backups and the reverse index (``kernels.incremental``)."""
@@ -242,7 +236,7 @@ class DPPlanner(Planner):
             )
         t0 = time.perf_counter()
         k = _kernels()
-        g, unk, V = self.gamma, self.unknown, self.V
+        g, unk, V, theta = self.gamma, self.unknown, self.V, self.theta
         cm = self._compact
         if cm is not None and cm.describes(model):
             cm.set_values(model, out_w, out_v)  # the states without rows are those of the last solve
@@ -258,27 +252,29 @@ class DPPlanner(Planner):
         Vn, change = self._scratch["Vn"], self._scratch["change"]
         cfg = self.config
         mode = cfg.replan if self._solved else "sweep"  # a cold solve always sweeps
-        n_active = max(1, len(cm.active))
+        n_rows_active = len(cm.active)
+        n_active = max(1, n_rows_active)
         budget = int(cfg.incremental_budget * n_active)
+        frontier = cfg.auto_frontier * n_active
         backups, sweeps, delta, used_worklist, prev_moved = 0, 0, np.inf, False, 0
         finished = False
         while sweeps < cfg.max_sweeps:
-            delta, n_moved = k.sweep(*args, g, unk, V, Vn, change, self.theta)
+            delta, n_moved = k.sweep(*args, g, unk, V, Vn, change, theta)
             sweeps += 1
-            backups += len(cm.active)
-            if delta <= self.theta:
+            backups += n_rows_active
+            if delta <= theta:
                 break
             # the work list pays when few states still move: at once ("incremental"), or once the
             # moving set is small and no longer growing ("auto"; a growing set means a change that
             # spreads to most states, where sweeps are cheaper per backup)
             if not used_worklist and (
                 mode == "incremental"
-                or (mode == "auto" and n_moved <= cfg.auto_frontier * n_active and n_moved <= prev_moved)
+                or (mode == "auto" and n_moved <= frontier and n_moved <= prev_moved)
             ):
                 used_worklist = True
                 sc = self._scratch
                 extra, finished = k.worklist(cm.active, cm.has_unknown, cm.g_rbar, cm.g_succ, cm.g_sp, g, unk, V,
-                                             change, *cm.backup_args(), self.theta, budget, sc["moved"],
+                                             change, *cm.backup_args(), theta, budget, sc["moved"],
                                              sc["queued"], sc["queue"])  # fmt: skip
                 backups += extra
                 if finished:
@@ -286,7 +282,7 @@ class DPPlanner(Planner):
                     break
             prev_moved = n_moved
         mode = f"{mode}+worklist" if used_worklist else mode
-        self._qrow = k.row_q(cm.state_rows, cm.bounds, cm.gdeg, cm.g_rbar, cm.g_succ, cm.g_sp, g, V)
+        self._qrow = k.row_q(cm.state_rows, cm.g_eptr, cm.g_rbar, cm.g_succ, cm.g_sp, g, V)
         self._state_ptr = cm.state_ptr
         self._row_action = cm.row_action
         if model.row_visits is not None:  # summed per state when first asked for
@@ -296,13 +292,13 @@ class DPPlanner(Planner):
         self.stats = {
             "mode": mode,
             "sweeps": sweeps,
-            "backups": int(backups),
-            "converged": bool(delta <= self.theta),
-            "last_delta": float(delta),
+            "backups": backups,
+            "converged": delta <= theta,
+            "last_delta": delta,
             "build_ms": (t1 - t0) * 1e3,
             "solve_ms": (t2 - t1) * 1e3,
-            "rows": int(model.n_rows),
-            "worklist_finished": bool(used_worklist and finished),
+            "rows": len(cm.row_action),
+            "worklist_finished": used_worklist and finished,
         }
 
     # --- values and acting ----------------------------------------------------------------------
@@ -353,12 +349,11 @@ class DPPlanner(Planner):
         self._rng = generator
 
     def act(self, state: int, *, explore: bool = True) -> int:
-        if explore and self.config.epsilon > 0 and self.rng.random() < self.epsilon(int(state)):
+        state = int(state)
+        if explore and self.config.epsilon > 0 and self.rng.random() < self.epsilon(state):
             return int(self.rng.integers(self.n_actions))
-        n = self._greedy(int(state))
-        if n == 1:
-            return int(self._ties[0])
-        return int(self._ties[self.rng.integers(n)])
+        n = self._greedy(state)
+        return int(self._ties[0] if n == 1 else self._ties[self.rng.integers(n)])
 
     # --- state ----------------------------------------------------------------------------------
 

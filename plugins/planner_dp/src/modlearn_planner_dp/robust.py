@@ -87,7 +87,7 @@ class RobustDPPlanner(DPPlanner):
 
     def __init__(self, config=None, *, n_states: int, n_actions: int, seed: int = 0) -> None:
         super().__init__(config, n_states=n_states, n_actions=n_actions, seed=seed)
-        self._trial: list[tuple[int, int, int, float, bool]] = []
+        self._trial: list[Transition] = []
         self._folded = True
         # the returns folded so far, by pair key s*A+a (sorted): trials with a return, their sum
         self._ret_key = np.zeros(0, np.int64)
@@ -105,28 +105,30 @@ class RobustDPPlanner(DPPlanner):
         self._cache = None
 
     def observe(self, transition: Transition) -> None:
-        s, a, s2, r, t = transition
-        self._trial.append((int(s), int(a), int(s2), float(r), bool(t)))
+        # kept as it is: a Transition's fields are already int, int, int, float and bool
+        self._trial.append(transition)
         self._folded = False
         if self.config.trial_memory:
-            self._memory[int(s), int(a)] = (int(s2), float(r), bool(t))
+            s, a, s2, r, t = transition
+            self._memory[s, a] = (s2, r, t)
             self._cache = None
 
     def _fold_returns(self) -> None:
         """The trial's returns (first visit of each pair, to the trial's end) into the means."""
-        if self._folded or self.config.return_weight <= 0 or not self._trial:
-            self._folded = True
+        if self._folded:
             return
-        g, A = 0.0, self.n_actions
+        self._folded = True
+        if self.config.return_weight <= 0 or not self._trial:
+            return
+        g, A, gamma = 0.0, self.n_actions, self.gamma
         first: dict[int, float] = {}
         for s, a, _s2, r, _t in reversed(self._trial):
-            g = r + self.gamma * g
+            g = r + gamma * g
             first[s * A + a] = g  # the earliest visit is written last
         keys = sorted(first)
         self._ret_key, self._ret_n, self._ret_sum = _kernels().fold_returns(
             self._ret_key, self._ret_n, self._ret_sum, np.array(keys, np.int64),
             np.array([first[key] for key in keys], np.float64))  # fmt: skip
-        self._folded = True
 
     # --- planning -------------------------------------------------------------------------------
 
@@ -173,10 +175,11 @@ class RobustDPPlanner(DPPlanner):
         return q.copy() if q is not None else super().q_values(state)
 
     def _greedy(self, state: int) -> int:
-        q = self._memory_values().get(state) if self._memory else None
-        if q is None:
-            return super()._greedy(state)
-        return _kernels().ties(q, self._ties)
+        if self._memory:
+            q = self._memory_values().get(state)
+            if q is not None:
+                return _kernels().ties(q, self._ties)
+        return DPPlanner._greedy(self, state)
 
     def _memory_values(self) -> dict[int, np.ndarray]:
         """Q of the trial's states with each pair tried in the trial doing what it did there:
