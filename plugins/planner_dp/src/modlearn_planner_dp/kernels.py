@@ -285,17 +285,15 @@ def worklist(active, has_unknown, g_rbar, g_succ, g_sp, gamma, unknown, V, chang
 
 
 @njit(cache=True)
-def row_q(state_rows, g_eptr, g_rbar, g_succ, g_sp, gamma, V):
-    """Q of every row from V (eq. 3), in state order (row k is the compact row ``state_rows[k]``)."""
-    K = state_rows.shape[0]
-    q = np.empty(K, np.float64)
-    for k in range(K):
+def row_q(state_rows, g_eptr, g_rbar, g_succ, g_sp, gamma, V, q):
+    """Q of every row from V (eq. 3) into ``q``, in state order (row k is the compact row
+    ``state_rows[k]``)."""
+    for k in range(state_rows.shape[0]):
         r = state_rows[k]
         acc = 0.0
         for e in range(g_eptr[r], g_eptr[r + 1]):
             acc += g_sp[e] * V[g_succ[e]]
         q[k] = g_rbar[r] + gamma * acc  # eq. 3
-    return q
 
 
 @njit(cache=True)
@@ -341,11 +339,13 @@ def greedy(state_ptr, row_action, qrow, state, unknown, q, out):
 
 
 @njit(cache=True)
-def fold_returns(ret_key, ret_n, ret_sum, keys, returns):
+def fold_returns(ret_key, ret_n, ret_sum, keys, returns, out_key, out_n, out_sum):
     """Planner ``dp_robust``'s table of returns with one trial's added: pair ``keys[j]`` (distinct
     pairs s*A+a, ascending) has one more trial and ``returns[j]`` more in its sum; a pair new to
-    the table enters with 0 trials and a sum of 0.0 first. The table is sorted by key; returns
-    new arrays."""
+    the table enters with 0 trials and a sum of 0.0 first. The table is sorted by key. The new
+    table goes to the first entries of ``out_key``, ``out_n``, ``out_sum`` (room for
+    len(ret_key) + len(keys) each; arrays filled in place, as a returned array costs microseconds
+    to box); returns its length."""
     n, m = ret_key.shape[0], keys.shape[0]
     n_new = 0
     i = 0
@@ -353,9 +353,6 @@ def fold_returns(ret_key, ret_n, ret_sum, keys, returns):
         while i < n and ret_key[i] < keys[j]:
             i += 1
         n_new += i == n or ret_key[i] != keys[j]
-    out_key = np.empty(n + n_new, np.int64)
-    out_n = np.empty(n + n_new, np.int64)
-    out_sum = np.empty(n + n_new, np.float64)
     i = 0
     j = 0
     for o in range(n + n_new):
@@ -369,19 +366,19 @@ def fold_returns(ret_key, ret_n, ret_sum, keys, returns):
         else:
             out_key[o], out_n[o], out_sum[o] = ret_key[i], ret_n[i], ret_sum[i]
             i += 1
-    return out_key, out_n, out_sum
+    return n + n_new
 
 
 @njit(cache=True)
-def row_returns(ret_key, ret_n, ret_sum, row_state, row_action, n_actions, k):
-    """Each row's returns from the table of :func:`fold_returns`: the weight m / (m + k) of the
-    returns (m the pair's trials, 0 for a pair not in the table) and their mean (0 without).
+def row_returns(ret_key, ret_n, ret_sum, row_state, row_action, n_actions, k, out):
+    """Each row's returns from the table of :func:`fold_returns`, into ``out`` (2 x n_rows): the
+    weight m / (m + k) of the returns (m the pair's trials, 0 for a pair not in the table) and
+    their mean (0 without).
 
     Rows in (state, action) order (the usual case) meet the table in one merge walk; a row
     before its predecessor finds its place by binary search."""
     K, n = row_state.shape[0], ret_key.shape[0]
-    weight = np.empty(K, np.float64)
-    mean = np.empty(K, np.float64)
+    weight, mean = out[0], out[1]
     i = 0  # the first table entry >= the previous row's key
     prev = -1
     for r in range(K):
@@ -397,7 +394,6 @@ def row_returns(ret_key, ret_n, ret_sum, row_state, row_action, n_actions, k):
         total = ret_sum[i] if hit else 0.0
         mean[r] = total / max(m, 1.0)
         weight[r] = m / (m + k)
-    return weight, mean
 
 
 @njit(cache=True, fastmath=True)

@@ -282,7 +282,8 @@ class DPPlanner(Planner):
                     break
             prev_moved = n_moved
         mode = f"{mode}+worklist" if used_worklist else mode
-        self._qrow = k.row_q(cm.state_rows, cm.g_eptr, cm.g_rbar, cm.g_succ, cm.g_sp, g, V)
+        self._qrow = np.empty(len(cm.row_action))
+        k.row_q(cm.state_rows, cm.g_eptr, cm.g_rbar, cm.g_succ, cm.g_sp, g, V, self._qrow)
         self._state_ptr = cm.state_ptr
         self._row_action = cm.row_action
         if model.row_visits is not None:  # summed per state when first asked for

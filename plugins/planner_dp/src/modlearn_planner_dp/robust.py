@@ -126,9 +126,12 @@ class RobustDPPlanner(DPPlanner):
             g = r + gamma * g
             first[s * A + a] = g  # the earliest visit is written last
         keys = sorted(first)
-        self._ret_key, self._ret_n, self._ret_sum = _kernels().fold_returns(
-            self._ret_key, self._ret_n, self._ret_sum, np.array(keys, np.int64),
-            np.array([first[key] for key in keys], np.float64))  # fmt: skip
+        room = len(self._ret_key) + len(keys)
+        out_key, out_n, out_sum = np.empty(room, np.int64), np.empty(room, np.int64), np.empty(room, np.float64)
+        size = _kernels().fold_returns(self._ret_key, self._ret_n, self._ret_sum, np.array(keys, np.int64),
+                                       np.array([first[key] for key in keys], np.float64), out_key, out_n,
+                                       out_sum)  # fmt: skip
+        self._ret_key, self._ret_n, self._ret_sum = out_key[:size], out_n[:size], out_sum[:size]
 
     # --- planning -------------------------------------------------------------------------------
 
@@ -151,12 +154,13 @@ class RobustDPPlanner(DPPlanner):
             values.append(np.full(model.n_rows, self.unknown))
         if cfg.return_weight > 0 and len(self._ret_key):
             # each pair's returns G: a terminal outcome of weight m / (m + k), reward mean(G)
-            w, mean = _kernels().row_returns(self._ret_key, self._ret_n, self._ret_sum,
-                                             np.ascontiguousarray(model.row_state, np.int64),
-                                             np.ascontiguousarray(model.row_action, np.int64), self.n_actions,
-                                             float(cfg.return_weight))  # fmt: skip
-            weights.append(w)
-            values.append(mean)
+            returns = np.empty((2, model.n_rows))
+            _kernels().row_returns(self._ret_key, self._ret_n, self._ret_sum,
+                                   np.ascontiguousarray(model.row_state, np.int64),
+                                   np.ascontiguousarray(model.row_action, np.int64), self.n_actions,
+                                   float(cfg.return_weight), returns)  # fmt: skip
+            weights.append(returns[0])
+            values.append(returns[1])
         if len(weights) == 1:  # one extra outcome (the usual case): a view, not np.stack's copy
             self._solve(model, weights[0][None], values[0][None])
         elif weights:
