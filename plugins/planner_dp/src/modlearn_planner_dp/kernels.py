@@ -227,6 +227,28 @@ def sweep(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, gamm
 
 
 @njit(cache=True)
+def sweeps(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, gamma, unknown, V, Vn, change, theta,
+           max_sweeps, frontier, prev_moved):  # fmt: skip
+    """Sweeps (:func:`sweep`) until V converges (the largest change <= ``theta``), ``max_sweeps``
+    were made, or the states that moved by more than ``theta`` are few and no fewer than before:
+    at most ``frontier`` of them and at most the previous sweep's (``prev_moved`` before the
+    first), the moment to hand over to :func:`worklist`. Returns the sweeps made, the last
+    largest change and whether it stopped for the work list."""
+    n = 0
+    delta = np.inf
+    while n < max_sweeps:
+        delta, n_moved = sweep(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, gamma, unknown, V,
+                               Vn, change, theta)  # fmt: skip
+        n += 1
+        if delta <= theta:
+            return n, delta, False
+        if n_moved <= frontier and n_moved <= prev_moved:
+            return n, delta, True
+        prev_moved = n_moved
+    return n, delta, False
+
+
+@njit(cache=True)
 def worklist(active, has_unknown, g_rbar, g_succ, g_sp, gamma, unknown, V, change,
              state_ptr, state_rows, g_eptr, pred_ptr, pred, theta, budget, moved, queued, queue):  # fmt: skip
     """Finish a solve after a sweep whose per-state changes are ``change``: back up only the

@@ -254,33 +254,29 @@ class DPPlanner(Planner):
         mode = cfg.replan if self._solved else "sweep"  # a cold solve always sweeps
         n_rows_active = len(cm.active)
         n_active = max(1, n_rows_active)
-        budget = int(cfg.incremental_budget * n_active)
-        frontier = cfg.auto_frontier * n_active
-        backups, sweeps, delta, used_worklist, prev_moved = 0, 0, np.inf, False, 0
-        finished = False
-        while sweeps < cfg.max_sweeps:
-            delta, n_moved = k.sweep(*args, g, unk, V, Vn, change, theta)
-            sweeps += 1
-            backups += n_rows_active
-            if delta <= theta:
-                break
-            # the work list pays when few states still move: at once ("incremental"), or once the
-            # moving set is small and no longer growing ("auto"; a growing set means a change that
-            # spreads to most states, where sweeps are cheaper per backup)
-            if not used_worklist and (
-                mode == "incremental"
-                or (mode == "auto" and n_moved <= frontier and n_moved <= prev_moved)
-            ):
-                used_worklist = True
-                sc = self._scratch
-                extra, finished = k.worklist(cm.active, cm.has_unknown, cm.g_rbar, cm.g_succ, cm.g_sp, g, unk, V,
-                                             change, *cm.backup_args(), theta, budget, sc["moved"],
-                                             sc["queued"], sc["queue"])  # fmt: skip
-                backups += extra
-                if finished:
-                    delta = 0.0
-                    break
-            prev_moved = n_moved
+        # the work list pays when few states still move: at once ("incremental"), or once the
+        # moving set is small and no longer growing ("auto"; a growing set means a change that
+        # spreads to most states, where sweeps are cheaper per backup); "sweep": never
+        if mode == "incremental":
+            frontier, prev_moved = np.inf, np.inf
+        elif mode == "auto":
+            frontier, prev_moved = cfg.auto_frontier * n_active, 0.0
+        else:
+            frontier, prev_moved = -1.0, 0.0
+        sweeps, delta, used_worklist = k.sweeps(*args, g, unk, V, Vn, change, theta, cfg.max_sweeps, frontier,
+                                                prev_moved)  # fmt: skip
+        backups, finished = 0, False
+        if used_worklist:
+            sc = self._scratch
+            backups, finished = k.worklist(cm.active, cm.has_unknown, cm.g_rbar, cm.g_succ, cm.g_sp, g, unk, V,
+                                           change, *cm.backup_args(), theta, int(cfg.incremental_budget * n_active),
+                                           sc["moved"], sc["queued"], sc["queue"])  # fmt: skip
+            if finished:
+                delta = 0.0
+            elif sweeps < cfg.max_sweeps:  # beyond the budget: sweeps take over again
+                more, delta, _ = k.sweeps(*args, g, unk, V, Vn, change, theta, cfg.max_sweeps - sweeps, -1.0, 0.0)
+                sweeps += more
+        backups += sweeps * n_rows_active
         mode = f"{mode}+worklist" if used_worklist else mode
         self._qrow = np.empty(len(cm.row_action))
         k.row_q(cm.state_rows, cm.g_eptr, cm.g_rbar, cm.g_succ, cm.g_sp, g, V, self._qrow)
