@@ -230,7 +230,7 @@ def sweep(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, gamm
 def sweeps(active, has_unknown, bounds, gdeg, g_rbar, g_state, g_succ, g_sp, gamma, unknown, V, Vn, change, theta,
            max_sweeps, frontier, prev_moved):  # fmt: skip
     """Sweeps (:func:`sweep`) until V converges (the largest change <= ``theta``), ``max_sweeps``
-    were made, or the states that moved by more than ``theta`` are few and no fewer than before:
+    were made, or the states that moved by more than ``theta`` are few and no more than before:
     at most ``frontier`` of them and at most the previous sweep's (``prev_moved`` before the
     first), the moment to hand over to :func:`worklist`. Returns the sweeps made, the last
     largest change and whether it stopped for the work list."""
