@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from modlearn import PlanningModel, Transition
 from modlearn_planner_dp import DPPlanner
 from modlearn_planner_dp.robust import RobustDPPlanner
@@ -162,3 +164,24 @@ def test_trial_memory_acts_on_the_rule_of_its_q_values():
         want = int(ties[0]) if len(ties) == 1 else int(ties[twin.integers(len(ties))])
         assert p.act(s) == want
     assert p.rng.bit_generator.state == twin.bit_generator.state
+
+
+@settings(max_examples=60, deadline=None)
+@given(table=st.sets(st.integers(0, 59), max_size=30),
+       rows=st.lists(st.tuples(st.integers(0, 19), st.integers(0, 2)), max_size=40),
+       k=st.floats(0.1, 5.0))  # fmt: skip
+def test_row_returns_finds_each_rows_pair_in_the_table(table, rows, k):
+    # the merge walk (rows in order) and the binary search (a row before its predecessor) give
+    # each row its pair's entry of the table, as a dict lookup does
+    from modlearn_planner_dp import kernels
+
+    key = np.array(sorted(table), np.int64)
+    n, total = np.arange(1, len(key) + 1, dtype=np.int64), key * 0.25 - 3.0
+    entry = {int(x): (int(m), float(t)) for x, m, t in zip(key, n, total, strict=True)}
+    for order in (rows, sorted(rows)):
+        out = np.empty((2, len(order)))
+        rs, ra = (np.array([p[i] for p in order], np.int64) for i in (0, 1))
+        kernels.row_returns(key, n, total, rs, ra, 3, k, out)
+        for r, (s, a) in enumerate(order):
+            m, t = entry.get(s * 3 + a, (0, 0.0))
+            assert (out[0, r], out[1, r]) == (m / (m + k), t / max(m, 1.0))
