@@ -29,7 +29,9 @@ def no_thread_left(modlearn_no_thread_left):
 #         Trajectory_Done_Flag u8, reserved u8
 #   0x002 Estop (host -> axis, 0 bytes): axis to IDLE with ESTOP_REQUESTED
 #   0x007 Set_Axis_State (u32 requested state; 1 IDLE, 8 CLOSED_LOOP_CONTROL)
-#   0x009 Get_Encoder_Estimates (axis -> host, 8 bytes): Pos_Estimate f32 [rev], Vel_Estimate f32 [rev/s]
+#   0x009 Get_Encoder_Estimates (axis -> host, 8 bytes): Pos_Estimate f32 [rev], Vel_Estimate f32 [rev/s];
+#         cyclic, or on request: "Get_ messages ... can be enabled as Cyclic Messages or requested
+#         explicitly by the master ... with the RTR bit set" (a remote frame under the same id)
 #   0x00B Set_Controller_Mode (u32 control mode, u32 input mode)
 #   0x00D Set_Input_Vel (f32 Input_Vel [rev/s], f32 Input_Torque_FF [Nm])
 #   0x018 Clear_Errors
@@ -41,7 +43,7 @@ import can  # noqa: E402
 
 HEARTBEAT, ESTOP, SET_AXIS_STATE, ENCODER, SET_CONTROLLER_MODE, SET_INPUT_VEL, CLEAR_ERRORS = 1, 2, 7, 9, 11, 13, 24
 IDLE, CLOSED_LOOP = 1, 8
-ESTOP_REQUESTED = 0x4000
+ESTOP_REQUESTED = 0x2000000  # AxisError of firmware 0.6 (odrive-cansimple 0.6 DBC; 0.5: 0x4000)
 
 
 class SimAxis:
@@ -51,17 +53,20 @@ class SimAxis:
 
 class SimODrive:
     """ODrive axes (one per node) answering the host at once, sending Heartbeat every
-    ``heartbeat_s`` and Get_Encoder_Estimates every ``encoder_s`` of the simulated clock.
+    ``heartbeat_s`` and Get_Encoder_Estimates every ``encoder_s`` of the simulated clock (0: never
+    cyclically, as ``encoder_msg_rate_ms = 0``) and whenever the host requests it (RTR).
 
-    Fault injection: ``silent`` (nodes that send nothing), ``drop_estop`` (nodes that ignore
-    Estop), ``refuse_closed_loop`` (nodes that stay IDLE when asked for closed loop),
-    :meth:`inject` (any frame to the host), :meth:`set_state`."""
+    Fault injection: ``silent`` (nodes that send nothing), ``mute_encoder`` (nodes that send no
+    Get_Encoder_Estimates, cyclic or requested), ``drop_estop`` (nodes that ignore Estop),
+    ``refuse_closed_loop`` (nodes that stay IDLE when asked for closed loop), :meth:`inject` (any
+    frame to the host), :meth:`set_state`."""
 
     def __init__(self, clock, nodes=(0, 1, 2), heartbeat_s: float = 0.01, encoder_s: float = 0.01) -> None:
         self.clock, self.nodes = clock, tuple(nodes)
         self.axes = {n: SimAxis() for n in self.nodes}
         self.heartbeat_s, self.encoder_s = heartbeat_s, encoder_s
         self.silent: set[int] = set()
+        self.mute_encoder: set[int] = set()
         self.drop_estop: set[int] = set()
         self.refuse_closed_loop: set[int] = set()
         self.to_host: deque = deque()
@@ -79,6 +84,10 @@ class SimODrive:
         node, cmd = msg.arbitration_id >> 5, msg.arbitration_id & 0x1F
         ax = self.axes.get(node)
         if ax is None or msg.is_extended_id:
+            return
+        if msg.is_remote_frame:
+            if cmd == ENCODER and node not in self.silent | self.mute_encoder:
+                self.to_host.append(self.encoder(node))
             return
         data = bytes(msg.data)
         if cmd == ESTOP and node not in self.drop_estop:
@@ -113,6 +122,15 @@ class SimODrive:
         return can.Message(arbitration_id=node << 5 | HEARTBEAT, is_extended_id=False,
                            data=struct.pack("<IBBBB", ax.error, ax.state, 0, 1, 0))  # fmt: skip
 
+    def encoder(self, node: int) -> can.Message:
+        ax = self.axes[node]
+        data = struct.pack("<ff", ax.pos, ax.vel)
+        return can.Message(arbitration_id=node << 5 | ENCODER, is_extended_id=False, data=data)
+
+    def requests(self, since: float = -float("inf")) -> list[tuple[float, can.Message]]:
+        """Every remote frame (RTR) the host sent."""
+        return [(t, m) for t, m in self.from_host if m.is_remote_frame and t >= since]
+
     def inject(self, arbitration_id: int, data: bytes, **kw) -> None:
         self.to_host.append(can.Message(arbitration_id=arbitration_id, data=data, **{"is_extended_id": False, **kw}))
 
@@ -127,11 +145,8 @@ class SimODrive:
         while self._next_hb <= now:
             self.to_host.extend(self.heartbeat(n) for n in self.nodes if n not in self.silent)
             self._next_hb += self.heartbeat_s
-        while self._next_enc <= now:
-            self.to_host.extend(
-                can.Message(arbitration_id=n << 5 | ENCODER, is_extended_id=False,
-                            data=struct.pack("<ff", self.axes[n].pos, self.axes[n].vel))
-                for n in self.nodes if n not in self.silent)  # fmt: skip
+        while self.encoder_s > 0 and self._next_enc <= now:
+            self.to_host.extend(self.encoder(n) for n in self.nodes if n not in self.silent | self.mute_encoder)
             self._next_enc += self.encoder_s
 
 
@@ -161,12 +176,13 @@ def sim_odrive():
 
 class SimGeneric(SimODrive):
     """The generic controller (the plugin's own protocol, ``dbc/generic.dbc``) on simulated time:
-    armed by HOST_HEARTBEAT Arm=1, STATUS every ``heartbeat_s``, WHEEL_CMD recorded."""
+    armed by HOST_HEARTBEAT Arm=1, STATUS every ``heartbeat_s``, WHEEL_CMD recorded, WHEEL_FB
+    (the last command's speeds, reached at once) every ``encoder_s`` unless node 0 is in ``mute_encoder``."""
 
-    def __init__(self, clock, config, heartbeat_s: float = 0.01) -> None:
+    def __init__(self, clock, config, heartbeat_s: float = 0.01, encoder_s: float = 0.01) -> None:
         from modlearn_hw_can import protocol as p
 
-        super().__init__(clock, (0,), heartbeat_s, 1e9)
+        super().__init__(clock, (0,), heartbeat_s, encoder_s)
         self.p, self.codec = p, p.make_codec(config)
         self.armed, self.estop, self.commands = False, False, []
 
@@ -189,6 +205,11 @@ class SimGeneric(SimODrive):
             state = self.p.STATE_ESTOP if self.estop else (self.p.STATE_ARMED if self.armed else self.p.STATE_IDLE)
             self.to_host.append(self.codec.status(state, 0, 0, 0, 0))
             self._next_hb += self.heartbeat_s
+        while self.encoder_s > 0 and self._next_enc <= now:
+            speeds = self.commands[-1][1] if self.commands and self.armed else [0.0, 0.0, 0.0]
+            if 0 not in self.mute_encoder:
+                self.to_host.extend(self.codec.feedback(speeds))
+            self._next_enc += self.encoder_s
 
 
 @pytest.fixture

@@ -6,6 +6,9 @@ import math
 
 import can
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pydantic import ValidationError
 from modlearn_hw_can.config import CanDriveConfig, KickerConfig, ODriveConfig
 from modlearn_hw_can.protocol import DEVICE, HOST, GenericCodec, Ignored, ODriveCodec, load_dbc
 
@@ -76,8 +79,53 @@ def test_relay_kicker_at_configured_id():
 
 
 def test_kicker_id_must_not_collide_with_odrive_nodes():
-    with pytest.raises(ValueError, match="kicker frame id"):
-        CanDriveConfig(profile="odrive", odrive=ODriveConfig(node_ids=(8, 9, 10)))
+    match = r"kicker.frame_id 0x101 is one of ODrive node 8's CAN Simple ids \(8 << 5 \| 0x001\)"
+    with pytest.raises(ValueError, match=match):
+        CanDriveConfig(profile="odrive", odrive=ODriveConfig(node_ids=(8, 9, 10)), kicker=KickerConfig(frame_id=0x101))
+
+
+@settings(max_examples=300, deadline=None)
+@given(frame_id=st.integers(0, 0x7FF), message=st.sampled_from(["kick", "relay"]))
+def test_odrive_kicker_ids_refused_where_any_odrive_sends_cyclically(frame_id, message):
+    """Under the odrive profile a kicker id is refused when it is our nodes' (any command) or the
+    Heartbeat (0x001) / Get_Encoder_Estimates (0x009) id of any node 0..63, which every ODrive
+    sends cyclically by default (node 8's Heartbeat is 0x101, the generic KICK id)."""
+    node, cmd = frame_id >> 5, frame_id & 0x1F
+    kw = dict(profile="odrive", kicker=KickerConfig(message=message, frame_id=frame_id))
+    if node in (0, 1, 2) or cmd in (0x01, 0x09):
+        with pytest.raises(ValidationError) as info:
+            CanDriveConfig(**kw)
+        (err,) = info.value.errors()
+        assert f"kicker.frame_id 0x{frame_id:03x} is" in err["msg"] and f"node {node}" in err["msg"]
+        assert "e.g. 0x7fe" in err["msg"]
+    else:
+        assert CanDriveConfig(**kw).kick_frame_id == frame_id
+    generic = CanDriveConfig(profile="generic", kicker=KickerConfig(message=message, frame_id=frame_id))
+    assert generic.kick_frame_id == frame_id
+
+
+def test_default_kicker_ids():
+    assert CanDriveConfig().kick_frame_id == 0x101
+    assert CanDriveConfig(kicker=KickerConfig(message="relay")).kick_frame_id == 0x300
+    for message in ("kick", "relay"):  # odrive profile: node 63, cmd 0x1E (not a CAN Simple message)
+        cfg = CanDriveConfig(profile="odrive", kicker=KickerConfig(message=message))
+        assert cfg.kick_frame_id == 0x7FE and ODriveCodec(cfg).kick(1).arbitration_id == 0x7FE
+    assert CanDriveConfig(profile="odrive", odrive=ODriveConfig(node_ids=(8, 9, 10))).kick_frame_id == 0x7FE
+
+
+def test_bitrate_defaults_per_profile():
+    """ODrive ships at 250 kbit/s (Firmware/communication/can/odrive_can.hpp CAN_BAUD_250K)."""
+    assert CanDriveConfig(profile="odrive").bitrate == 250_000
+    assert CanDriveConfig(profile="odrive", bitrate=None).bitrate == 250_000
+    assert CanDriveConfig().bitrate == 1_000_000 and CanDriveConfig(profile="generic").bitrate == 1_000_000
+    assert CanDriveConfig(profile="odrive", bitrate=500_000).bitrate == 500_000
+    with pytest.raises(ValidationError, match="bitrate"):
+        CanDriveConfig(profile="odrive", bitrate=0)
+
+
+def test_odrive_encoder_request_is_a_remote_frame_under_the_node_id():
+    (m,) = ODriveCodec.request_encoder((5,))
+    assert (m.arbitration_id, m.is_remote_frame, m.is_extended_id, m.dlc, bytes(m.data)) == (0x0A9, True, False, 8, b"")
 
 
 @pytest.mark.parametrize(

@@ -430,3 +430,24 @@ def test_estop_is_resent_to_a_node_that_drops_it_then_dead(channel):
         assert wait_for(lambda: drive.status().health is Health.DEAD, 1.0)
         assert any("e-stop not confirmed by 2" in e for e in drive.status().errors)
         assert wait_for(lambda: max(abs(t) for t in emu.motor_targets) == 0.0, 0.5)  # disarmed by the DEAD stop
+
+
+@pytest.mark.parametrize("request_encoder", [False, True])
+def test_odrive_without_cyclic_encoder_messages(channel, request_encoder):
+    """The emulator's axes with encoder_msg_rate_ms = 0 (feedback_period_s 0): without requests
+    every node's feedback goes stale (DEGRADED, named, nothing measured); with
+    odrive.request_encoder the drive polls by RTR, the emulator answers, odometry is measured."""
+    emu_cfg = EmulatorConfig(feedback_period_s=0.0)
+    with rig(channel, "odrive", emulator=emu_cfg, odrive={"request_encoder": request_encoder}) as (drive, emu):
+        run(drive, 0.4, BodyVelocity(0.4, 0.0, 0.5))
+        st = drive.status()
+        if request_encoder:
+            assert st.health is Health.OK and not st.errors, st.errors
+            assert st.odometry.velocity.vx == pytest.approx(0.4, abs=0.02)
+            assert emu.counters["Get_Encoder_Estimates_requests"] >= 3 * 20
+        else:
+            assert st.health is Health.DEGRADED
+            assert sorted(e.split(":")[0] for e in st.errors) == [f"node {n}" for n in drive.nodes]
+            assert all("stale wheel feedback" in e for e in st.errors)
+            assert st.odometry.velocity == BodyVelocity() and emu.counters["Get_Encoder_Estimates_requests"] == 0
+            assert max(abs(t) for t in emu.motor_targets) > 1  # still driving: DEGRADED, not DEAD

@@ -9,9 +9,9 @@ import struct
 
 import can
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
-from modlearn.hardware import BodyVelocity, HardwareError, Health, SimClock, within_limits
+from modlearn.hardware import BodyVelocity, HardwareError, Health, SafeDrive, SimClock, within_limits
 from modlearn_hw_can import protocol as proto
 from modlearn_hw_can.config import CanDriveConfig
 from modlearn_hw_can.drive import FEEDBACK_MARGIN, CanDrive
@@ -26,9 +26,9 @@ f32 = st.one_of(st.floats(width=32, allow_nan=True, allow_infinity=True, allow_s
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 
-def make(sim_odrive, profile: str = "odrive", **cfg):
+def make(sim_odrive, profile: str = "odrive", sim_kw: dict | None = None, **cfg):
     clock = SimClock(10.0)
-    sim = sim_odrive(clock, NODES)
+    sim = sim_odrive(clock, NODES, **(sim_kw or {}))
     config = CanDriveConfig(profile=profile, **cfg)
     d = CanDrive(config, bus_factory=sim.bus, threads=False, clock=clock)
     d.configure()
@@ -154,9 +154,7 @@ def classify(fid: int, data: bytes, kind: str, d: CanDrive) -> tuple[str, bool, 
         pos, vel = struct.unpack("<ff", data)
         ok = math.isfinite(pos) and math.isfinite(vel) and abs(vel) * 2 * math.pi <= FEEDBACK_MARGIN * 60.0
         return ("feedback", False, False) if ok else ("ignored_bad_value", True, False)
-    err, state = struct.unpack_from("<IB", data)
-    if state > 14:
-        return "ignored_bad_value", True, False
+    err, state = struct.unpack_from("<IB", data)  # any uint8 state: only 8 (closed loop) is running
     return "heartbeat", False, err != 0 or state != 8
 
 
@@ -343,3 +341,205 @@ def test_item5_the_watchdog_zeroes_at_its_timeout_whatever_the_loop_does(sim_odr
         assert d.status().counters["watchdog_trips"] == 1
     finally:
         d.close()
+
+
+# --- heartbeat axis states (review finding 7) ----------------------------------------------------
+
+
+@settings(max_examples=120, **SETTINGS)
+@given(node=st.sampled_from(NODES), state=st.integers(0, 255), error=st.integers(0, 2**32 - 1))
+def test_any_uint8_axis_state_and_uint32_error_is_a_live_heartbeat_and_only_closed_loop_runs(sim_odrive, node, state,
+                                                                                            error):  # fmt: skip
+    """Newer firmware has states above 14 (0.6: 15, 16); every uint8 state keeps the node alive
+    (no ``ignored_bad_value``, no lost heartbeat), and anything but closed loop without an error
+    is a fault that names the state number."""
+    clock, sim, d = make(sim_odrive)
+    try:
+        cycle(d, clock, BodyVelocity(0.2, 0, 0))
+        sim.set_state(node, state, error)
+        for _ in range(3):
+            cycle(d, clock, BodyVelocity(0.2, 0, 0))
+        st_ = d.status()
+        assert st_.counters.get("ignored_bad_value", 0) == 0 and st_.counters.get("heartbeat_timeouts", 0) == 0
+        if state == 8 and error == 0:
+            assert st_.health is Health.OK and not st_.errors
+        else:
+            expect = (f"node {node}: axis error 0x{error:08x} (axis state {state})" if error else
+                      f"node {node} left closed loop without an error (axis state {state})")  # fmt: skip
+            assert st_.health is Health.DEAD and st_.errors == (expect,)
+    finally:
+        d.close()
+
+
+@settings(max_examples=15, **SETTINGS)
+@given(state=st.integers(0, 255).filter(lambda s: s != 8))
+def test_activation_names_an_unknown_axis_state_instead_of_a_missing_heartbeat(sim_odrive, state):
+    clock = SimClock()
+    sim = sim_odrive(clock, NODES)
+    sim.refuse_closed_loop = {1}
+    sim.set_state(1, state)
+    d = CanDrive(CanDriveConfig(profile="odrive", startup_timeout_s=0.05), bus_factory=sim.bus, threads=False,
+                 clock=clock)  # fmt: skip
+    d.configure()
+    try:
+        late = rf"^node 1 \(axis state {state}, error 0x0\) did not reach closed loop"
+        with pytest.raises(HardwareError, match=late):
+            d.activate()
+    finally:
+        d.close()
+
+
+# --- the age of the wheel feedback (review finding 3) --------------------------------------------
+
+LIMIT = 0.01 * 10  # feedback_period_s * feedback_stale_periods (the defaults)
+
+
+def test_no_cyclic_encoder_messages_make_every_node_stale_after_ten_periods(sim_odrive):
+    """An ODrive with encoder_msg_rate_ms = 0 and no requests: DEGRADED once no estimate came for
+    LIMIT since activation, one error per node naming it and the age; nothing measured."""
+    clock, sim, d = make(sim_odrive, sim_kw={"encoder_s": 0.0})
+    try:
+        t0 = clock()
+        while clock() + 0.01 - t0 <= LIMIT - 1e-9:
+            cycle(d, clock, BodyVelocity(0.3, 0, 0))
+            assert d.health is Health.OK, (clock() - t0, d.status().errors)
+        while clock() - t0 <= LIMIT + 0.011:
+            cycle(d, clock, BodyVelocity(0.3, 0, 0))
+        st_ = d.status()
+        assert st_.health is Health.DEGRADED
+        assert [e.split(",")[0] for e in st_.errors] == [f"node {n}: stale wheel feedback" for n in NODES]
+        ages = [float(e.split(" for ")[1].split(" s ")[0]) for e in st_.errors]
+        assert all(LIMIT < a <= LIMIT + 0.011 for a in ages), st_.errors
+        assert all("no Get_Encoder_Estimates" in e and "not used" in e for e in st_.errors)
+        assert st_.counters["feedback_stale"] == 3 and st_.counters["feedback_stale_nodes"] == 3
+        assert st_.odometry.velocity == BodyVelocity() and st_.wheel_speeds == (0.0, 0.0, 0.0)
+        pose = (st_.odometry.x, st_.odometry.y, st_.odometry.theta)
+        for _ in range(10):
+            cycle(d, clock, BodyVelocity(0.3, 0, 0))
+        st_ = d.status()
+        assert (st_.odometry.x, st_.odometry.y, st_.odometry.theta) == pose  # no motion integrated from nothing
+        assert st_.counters["feedback_stale"] == 3 and len(st_.errors) == 3  # once per stale spell, not per cycle
+        assert not sim.requests() and "encoder_requests" not in st_.counters  # off by default
+        assert st_.health is Health.DEGRADED and sim.velocities(clock() - 0.005)  # still driving (DEGRADED, not DEAD)
+    finally:
+        d.close()
+
+
+def test_one_node_goes_stale_its_speed_is_not_held_and_it_recovers(sim_odrive):
+    clock, sim, d = make(sim_odrive)
+    try:
+        for _ in range(30):
+            cycle(d, clock, BodyVelocity(0.3, 0, 0))
+        assert d.status().odometry.velocity.vx == pytest.approx(0.3, abs=1e-6)
+        held = d.status().wheel_speeds[1]
+        assert held != 0.0
+        sim.mute_encoder = {1}
+        last = clock()  # node 1's last estimate came in this cycle
+        while clock() + 0.01 - last <= LIMIT - 1e-9:
+            cycle(d, clock, BodyVelocity(0.3, 0, 0))
+            assert d.health is Health.OK and d.status().wheel_speeds[1] == held
+        while clock() - last <= LIMIT + 0.011:
+            cycle(d, clock, BodyVelocity(0.3, 0, 0))
+        st_ = d.status()
+        assert st_.health is Health.DEGRADED and len(st_.errors) == 1 and st_.errors[0].startswith("node 1: stale")
+        assert st_.wheel_speeds[1] == 0.0 and st_.wheel_speeds[0] != 0.0  # not held, the others still measured
+        assert st_.odometry.velocity == BodyVelocity() and st_.counters["feedback_stale_nodes"] == 1
+        sim.mute_encoder = set()
+        for _ in range(2):
+            cycle(d, clock, BodyVelocity(0.3, 0, 0))
+        st_ = d.status()
+        assert st_.counters["feedback_stale_nodes"] == 0 and st_.wheel_speeds[1] == held
+        assert st_.odometry.velocity.vx == pytest.approx(0.3, abs=1e-6)
+        while clock() - last < LIMIT + SafeDrive.degraded_hold_s + 0.05:
+            cycle(d, clock, BodyVelocity(0.3, 0, 0))
+        assert d.health is Health.OK
+    finally:
+        d.close()
+
+
+@settings(max_examples=60, **SETTINGS)
+@given(periods=st.floats(1.5, 30.0), gap=st.integers(0, 60), node=st.sampled_from(NODES))
+def test_a_gap_in_the_encoder_messages_degrades_exactly_when_it_exceeds_the_configured_periods(sim_odrive, periods,
+                                                                                              gap, node):  # fmt: skip
+    """The control loop and the axes at 10 ms; node's estimates stop for ``gap`` cycles. The
+    largest age the drive sees is ``gap`` cycles (+- one for the phase of the two clocks)."""
+    limit = 0.01 * periods
+    assume(abs(gap * 0.01 - limit) > 0.0115)
+    clock, sim, d = make(sim_odrive, feedback_stale_periods=periods)
+    try:
+        for _ in range(3):
+            cycle(d, clock, BodyVelocity(0.2, 0, 0))
+        sim.mute_encoder = {node}
+        for _ in range(gap):
+            cycle(d, clock, BodyVelocity(0.2, 0, 0))
+        sim.mute_encoder = set()
+        for _ in range(2):
+            cycle(d, clock, BodyVelocity(0.2, 0, 0))
+        st_ = d.status()
+        stale = gap * 0.01 > limit
+        assert (st_.health is Health.DEGRADED) == stale, (gap, limit, st_.errors)
+        assert st_.counters.get("feedback_stale", 0) == int(stale)
+        assert all(e.startswith(f"node {node}: stale") for e in st_.errors)
+        assert st_.counters["feedback_stale_nodes"] == 0  # fresh again
+    finally:
+        d.close()
+
+
+def test_generic_wheel_feedback_is_supervised_too(sim_generic):
+    clock = SimClock()
+    cfg = CanDriveConfig(profile="generic")
+    sim = sim_generic(clock, cfg)
+    d = CanDrive(cfg, bus_factory=sim.bus, threads=False, clock=clock)
+    d.configure()
+    d.activate()
+    try:
+        for _ in range(20):
+            cycle(d, clock, BodyVelocity(0.3, 0, 0))
+        assert d.health is Health.OK and d.status().odometry.velocity.vx == pytest.approx(0.3, abs=0.01)
+        sim.mute_encoder = {0}
+        for _ in range(12):
+            cycle(d, clock, BodyVelocity(0.3, 0, 0))
+        st_ = d.status()
+        assert st_.health is Health.DEGRADED and st_.errors[0].startswith("node 0: stale wheel feedback, no WHEEL_FB")
+        assert st_.wheel_speeds == (0.0, 0.0, 0.0) and st_.odometry.velocity == BodyVelocity()
+    finally:
+        d.close()
+
+
+def test_request_encoder_polls_every_node_by_rtr_and_keeps_the_feedback_fresh(sim_odrive):
+    """Cyclic encoder messages off, ``odrive.request_encoder``: one remote frame per node per
+    read() (11-bit id node << 5 | 0x009, DLC 8), answered for the next read; no staleness."""
+    clock, sim, d = make(sim_odrive, sim_kw={"encoder_s": 0.0}, odrive={"request_encoder": True})
+    try:
+        t0 = clock()
+        n = 100
+        for _ in range(n):
+            cycle(d, clock, BodyVelocity(0.3, 0, 0.5))
+        st_ = d.status()
+        assert st_.health is Health.OK and not st_.errors, st_.errors
+        assert st_.odometry.velocity.vx == pytest.approx(0.3, abs=1e-6)
+        assert st_.odometry.velocity.omega == pytest.approx(0.5, abs=1e-6)
+        reqs = sim.requests(t0)
+        assert len(reqs) == n * len(NODES) == st_.counters["encoder_requests"]
+        assert {m.arbitration_id for _, m in reqs} == {node << 5 | ENC for node in NODES}
+        assert all(m.is_remote_frame and not m.is_extended_id and m.dlc == 8 for _, m in reqs)
+    finally:
+        d.close()
+
+
+@settings(max_examples=40, **SETTINGS)
+@given(period=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([0.0, -0.01])),
+       periods=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([1.0, 0.5, -3.0])))
+def test_feedback_age_settings_are_checked_with_one_message_naming_the_field(period, periods):
+    from pydantic import ValidationError
+
+    ok_period = math.isfinite(period) and period > 0
+    ok_periods = math.isfinite(periods) and periods > 1
+    if ok_period and ok_periods:
+        cfg = CanDriveConfig(feedback_period_s=period, feedback_stale_periods=periods)
+        assert (cfg.feedback_period_s, cfg.feedback_stale_periods) == (period, periods)
+        return
+    with pytest.raises(ValidationError) as info:
+        CanDriveConfig(feedback_period_s=period, feedback_stale_periods=periods)
+    bad = {e["loc"][0] for e in info.value.errors()}
+    assert bad == {n for n, ok in (("feedback_period_s", ok_period), ("feedback_stale_periods", ok_periods)) if not ok}

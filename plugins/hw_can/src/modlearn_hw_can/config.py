@@ -2,11 +2,21 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from modlearn import ComponentConfig, StrictModel
 from modlearn.hardware import DriveLimits
 from pydantic import Field, model_validator
+
+#: ODrive's factory bitrate (Firmware/communication/can/odrive_can.hpp ``CAN_BAUD_250K``; the docs'
+#: ``<odrv>.can.config.baud_rate``); the generic controller's is ours
+DEFAULT_BITRATE = {"generic": 1_000_000, "odrive": 250_000}
+#: CAN Simple command ids that every ODrive sends cyclically by default, at its node id
+#: (can_simple.cpp ``service_stack``: Heartbeat, Get_Encoder_Estimates)
+ODRIVE_CYCLIC_CMDS = {0x001: "Heartbeat", 0x009: "Get_Encoder_Estimates"}
+#: the kicker's default frame id under the odrive profile: node 63, cmd 0x1E, which is not a message
+#: of the CAN Simple table (0x000-0x01C in the 0.5 docs/figures/can-protocol.csv); lowest priority
+ODRIVE_KICK_ID = 0x7FE
 
 
 _Strict = StrictModel  # modlearn's one strict config base: unknown keys rejected, frozen
@@ -47,6 +57,10 @@ class ODriveConfig(_Strict):
 
     node_ids: tuple[int, ...] = Field((0, 1, 2), description="CAN node id of each wheel's axis (0..63)")
     input_mode: int = Field(1, ge=0, description="1 passthrough, 2 velocity ramp")
+    request_encoder: bool = Field(
+        False, description="each read() requests Get_Encoder_Estimates from every node by a remote frame (RTR), "
+        "answered for the next read(): for axes whose cyclic encoder message is off (encoder_msg_rate_ms 0)",
+    )
 
     @model_validator(mode="after")
     def _ids(self) -> ODriveConfig:
@@ -60,7 +74,8 @@ class KickerConfig(_Strict):
     message at a configurable id (for ODrive setups)."""
 
     message: Literal["kick", "relay"] = "kick"
-    frame_id: int | None = Field(None, ge=0, lt=0x800, description="override the message's 11-bit id")
+    frame_id: int | None = Field(None, ge=0, lt=0x800,
+                                 description="the 11-bit id; none: the DBC's (generic), 0x7FE (odrive profile)")
     relay_channel: int = Field(0, ge=0, le=255)
     pulse_ms: int = Field(20, ge=1, le=1000)
     power: int = Field(100, ge=0, le=100)
@@ -72,7 +87,8 @@ class CanDriveConfig(ComponentConfig):
 
     interface: str = Field("virtual", description="python-can interface (virtual, socketcan, pcan, ...)")
     channel: str = Field("modlearn0", description="bus channel (vcan0, can0, or any name on 'virtual')")
-    bitrate: int = Field(1_000_000, gt=0)
+    bitrate: int | None = Field(None, gt=0, description="none: the profile's (generic 1000000; odrive 250000, "
+                                "ODrive's factory can.config.baud_rate)")  # fmt: skip
     profile: Literal["generic", "odrive"] = Field("generic", description="the motor controllers' protocol")
     kinematics: KinematicsConfig = KinematicsConfig()
     limits: LimitsConfig = LimitsConfig()
@@ -89,22 +105,53 @@ class CanDriveConfig(ComponentConfig):
     estop_timeout_s: float = Field(0.5, gt=0, description="a node that has not confirmed an e-stop this long: DEAD "
                                    "(the e-stop is re-sent every 0.05 s until every node confirms)")  # fmt: skip
     error_frame_limit: int = Field(20, ge=1, description="error frames per second that make health DEGRADED")
+    feedback_period_s: float = Field(
+        0.01, gt=0, allow_inf_nan=False, description="expected period of each node's wheel feedback (ODrive "
+        "Get_Encoder_Estimates: encoder_msg_rate_ms, 10 ms by default; generic WHEEL_FB)",
+    )
+    feedback_stale_periods: float = Field(
+        10.0, gt=1, allow_inf_nan=False,
+        description="feedback older than this many periods is stale: health DEGRADED, the node's speed not used",
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _profile_bitrate(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("bitrate") is None:
+            data = {**data, "bitrate": DEFAULT_BITRATE.get(data.get("profile", "generic"), DEFAULT_BITRATE["generic"])}
+        return data
+
+    @property
+    def kick_frame_id(self) -> int:
+        """The kicker's 11-bit frame id (``kicker.frame_id``, else the profile's default)."""
+        if self.kicker.frame_id is not None:
+            return self.kicker.frame_id
+        if self.profile == "odrive":
+            return ODRIVE_KICK_ID
+        return 0x101 if self.kicker.message == "kick" else 0x300  # dbc/generic.dbc KICK, RELAY
 
     @model_validator(mode="after")
     def _wheels(self) -> CanDriveConfig:
         n = len(self.kinematics.wheel_angles_deg)
         if self.profile == "odrive" and len(self.odrive.node_ids) != n:
             raise ValueError(f"odrive.node_ids has {len(self.odrive.node_ids)} ids for {n} wheels")
-        kick_id = self.kicker.frame_id if self.kicker.frame_id is not None else (0x101 if self.kicker.message == "kick" else 0x300)
-        if self.profile == "odrive" and kick_id >> 5 in self.odrive.node_ids:
-            raise ValueError(f"kicker frame id 0x{kick_id:03x} falls in ODrive node {kick_id >> 5}'s ids; set kicker.frame_id")
+        kick_id = self.kick_frame_id
+        node, cmd = kick_id >> 5, kick_id & 0x1F
+        if self.profile == "odrive" and node in self.odrive.node_ids:
+            raise ValueError(f"kicker.frame_id 0x{kick_id:03x} is one of ODrive node {node}'s CAN Simple ids "
+                             f"({node} << 5 | 0x{cmd:03x}); choose another, e.g. 0x{ODRIVE_KICK_ID:03x}")  # fmt: skip
+        if self.profile == "odrive" and cmd in ODRIVE_CYCLIC_CMDS:
+            raise ValueError(f"kicker.frame_id 0x{kick_id:03x} is ODrive node {node}'s {ODRIVE_CYCLIC_CMDS[cmd]} id "
+                             f"({node} << 5 | 0x{cmd:03x}), which an ODrive at node {node} sends cyclically; choose an "
+                             f"id whose low 5 bits are not 0x01 or 0x09, e.g. 0x{ODRIVE_KICK_ID:03x}")  # fmt: skip
         return self
 
 
 class EmulatorConfig(_Strict):
     """The motor-controller emulator's own behaviour."""
 
-    feedback_period_s: float = Field(0.01, gt=0, description="wheel feedback / encoder estimates period")
+    feedback_period_s: float = Field(0.01, ge=0, description="cyclic wheel feedback / encoder estimates period; 0: "
+                                     "off (ODrive encoder_msg_rate_ms 0), ODrive nodes then answer RTR requests only")
     heartbeat_period_s: float = Field(0.05, gt=0)
     watchdog_s: float = Field(0.25, gt=0, description="device watchdog: no velocity command this long -> stop")
     max_motor_accel: float = Field(400.0, gt=0, description="motor speed slew [rad/s^2]")

@@ -7,7 +7,8 @@ which wakes at the next of their deadlines. Both are joined by ``cleanup``. The 
 never blocks on the bus: feedback frames are decoded and checked in the receive thread into a
 bounded deque (oldest dropped and counted when full), heartbeats are applied there at once (so
 that their supervision does not wait for ``read()``), sends use ``send_timeout_s`` (0: fail at
-once, counted, when a queue is full).
+once, counted, when a queue is full). ``read()`` also checks the age of every node's feedback
+(stale: DEGRADED, the node's speed not used) and, with ``odrive.request_encoder``, requests it.
 
 Constructed with ``threads=False`` (tests on simulated time) there are no threads: ``read()``,
 ``supervise()`` and the activation waits take the received frames from the bus themselves.
@@ -89,6 +90,9 @@ class CanDrive(SafeDrive):
         self._device_kick_count: int | None = None
         self._hb_seen: dict[int, float] = {}
         self._axis: dict[int, tuple[int, int]] = {}  # node -> (state, error) of its last heartbeat
+        self._fb_seen: dict[int, float] = {}  # node -> receive time of its last wheel feedback applied
+        self._fb_stale: set[int] = set()  # nodes whose feedback is stale now
+        self._fb_since = math.inf  # feedback is supervised from here (activation done)
         self._running_since: dict[int, float] = {}  # node -> first heartbeat in closed loop / armed
         self._armed_at = math.inf
         self._supervising = False  # every node confirmed closed loop; its heartbeats are supervised
@@ -240,8 +244,6 @@ class CanDrive(SafeDrive):
         elif f.name == "WHEEL_FB":
             vals = [float(s[f"Wheel{i}_Vel"]) for i in range(self.n_wheels)]
             ok = all(math.isfinite(v) and abs(v) <= lim for v in vals)
-        elif f.name == "Heartbeat":
-            ok = int(s["Axis_State"]) in p.AXIS_STATES
         elif f.name == "STATUS":
             ok = int(s["State"]) in (p.STATE_IDLE, p.STATE_ARMED, p.STATE_ESTOP, p.STATE_FAULT)
         else:
@@ -348,6 +350,7 @@ class CanDrive(SafeDrive):
             what = "closed loop" if cfg.profile == "odrive" else "the armed state"
             raise HardwareError(f"{', '.join(late)} did not reach {what} within {cfg.startup_timeout_s} s")
         self._last_write = self.clock()
+        self._fb_since = self.clock()
         self._supervising = True
 
     def on_deactivate(self) -> None:
@@ -369,20 +372,54 @@ class CanDrive(SafeDrive):
         rx = self._rx
         while True:
             try:
-                _, f = rx.popleft()
+                stamp, f = rx.popleft()
             except IndexError:
                 break
             try:
-                self._apply(f)
+                self._apply(stamp, f)
             except Exception:  # checked frames cannot fail here; if one does, it is dropped
                 self._ignored("handler_error")
 
-    def _apply(self, f: Any) -> None:
+    def _apply(self, stamp: float, f: Any) -> None:
         if f.name == "WHEEL_FB":
             self._motor_fb = [float(f.signals[f"Wheel{i}_Vel"]) for i in range(self.n_wheels)]
+            self._fb_seen[0] = stamp
         elif f.name == "Get_Encoder_Estimates":
             i = self.codec.nodes.index(f.node)
             self._motor_fb[i] = float(f.signals["Vel_Estimate"]) * 2 * math.pi
+            self._fb_seen[f.node] = stamp
+
+    def _feedback_fresh(self, now: float) -> bool:
+        """The age of every node's last wheel feedback (ODrive Get_Encoder_Estimates, generic
+        WHEEL_FB), while supervising: older than ``feedback_stale_periods * feedback_period_s`` is
+        stale -- health DEGRADED, an error naming the node and the age (once per stale spell,
+        counted ``feedback_stale``), and the node's speed zeroed, not held. False while any node
+        is stale (then no measured velocity is reported). With ``odrive.request_encoder`` every
+        node gets an RTR request, answered for the next ``read()``."""
+        if not self._supervising or self._dead:
+            return True
+        cfg = self.config
+        limit = cfg.feedback_period_s * cfg.feedback_stale_periods
+        what = "Get_Encoder_Estimates" if cfg.profile == "odrive" else "WHEEL_FB"
+        for i, node in enumerate(self.nodes):
+            age = now - max(self._fb_seen.get(node, -math.inf), self._fb_since)
+            if age <= limit:
+                self._fb_stale.discard(node)
+                continue
+            if node not in self._fb_stale:
+                self._fb_stale.add(node)
+                self._count("feedback_stale")
+                self._error(f"node {node}: stale wheel feedback, no {what} for {age:.3f} s (expected every "
+                            f"{cfg.feedback_period_s} s, stale after {limit:.3g} s); its speed is not used")
+            self._degrade()
+            if cfg.profile == "generic":
+                self._motor_fb = [0.0] * self.n_wheels
+            else:
+                self._motor_fb[i] = 0.0
+        if cfg.profile == "odrive" and cfg.odrive.request_encoder:
+            self._count("encoder_requests", len(self.nodes))
+            self._send(self.codec.request_encoder(self.nodes))
+        return not self._fb_stale
 
     def read(self, now: float | None = None) -> None:
         if self.lifecycle is LifecycleState.UNCONFIGURED:
@@ -397,8 +434,9 @@ class CanDrive(SafeDrive):
             self.supervise(now)
         else:  # the supervisor thread checks on time; this is a second look
             self._supervise_device(now)
+        fresh = self._feedback_fresh(now)
         wheels = self.kin.from_motor(self._motor_fb)
-        vx, vy, w = self.kin.body_velocity(wheels)
+        vx, vy, w = self.kin.body_velocity(wheels) if fresh else (0.0, 0.0, 0.0)  # nothing measured: no motion
         self._measured = BodyVelocity(vx, vy, w)
         if self._last_read is not None:
             dt = min(max(now - self._last_read, 0.0), 0.5)
@@ -509,6 +547,7 @@ class CanDrive(SafeDrive):
 
     def _add_counters(self, counters: dict[str, int]) -> None:
         counters["estop_unconfirmed_nodes"] = len(self._estop_unconfirmed)
+        counters["feedback_stale_nodes"] = len(self._fb_stale)
 
     def _wheel_status(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         measured = tuple(float(v) for v in self.kin.from_motor(self._motor_fb))

@@ -2,7 +2,9 @@
 
 It decodes the host's commands with the same DBCs, integrates each motor's speed toward its
 target (slew ``max_motor_accel``), sends wheel feedback (generic WHEEL_FB, or ODrive
-Get_Encoder_Estimates per node) every ``feedback_period_s`` and heartbeats (generic STATUS, or
+Get_Encoder_Estimates per node) every ``feedback_period_s`` (0: none, as an ODrive with
+``encoder_msg_rate_ms`` 0), answers an ODrive node's Get_Encoder_Estimates request (a remote frame
+under its id) at once, sends heartbeats (generic STATUS, or
 ODrive Heartbeat per node) every ``heartbeat_period_s``, and enforces its own watchdog: no
 velocity command for ``watchdog_s`` stops the motors (generic: error bit, cleared by the next
 command; ODrive: axis error and IDLE, latched until Clear_Errors and a new closed-loop request).
@@ -28,9 +30,10 @@ from typing import Any
 from modlearn_hw_can import protocol as p
 from modlearn_hw_can.config import CanDriveConfig, EmulatorConfig
 
-# ODrive axis error bits used by the emulator (ODrive 0.5 AxisError names)
-AXIS_ERROR_WATCHDOG_TIMER_EXPIRED = 0x800
-AXIS_ERROR_ESTOP_REQUESTED = 0x4000
+# ODrive axis error bits used by the emulator (firmware 0.6 AxisError, odrive-cansimple 0.6 DBC;
+# 0.5 had WATCHDOG_TIMER_EXPIRED 0x800 and ESTOP_REQUESTED 0x4000). The drive only tests error != 0.
+AXIS_ERROR_WATCHDOG_TIMER_EXPIRED = 0x1000000
+AXIS_ERROR_ESTOP_REQUESTED = 0x2000000
 
 
 @dataclass
@@ -112,7 +115,9 @@ class MotorControllerEmulator:
     # --- the thread --------------------------------------------------------------------------
 
     def _run(self) -> None:
-        fb, hb = self.ecfg.feedback_period_s, self.ecfg.heartbeat_period_s
+        hb = self.ecfg.heartbeat_period_s
+        cyclic = self.ecfg.feedback_period_s > 0
+        fb = self.ecfg.feedback_period_s if cyclic else 0.01  # without cyclic feedback the motors still move
         now = time.perf_counter()
         next_fb, next_hb, last = now, now, now
         while not self._stop.is_set():
@@ -134,7 +139,7 @@ class MotorControllerEmulator:
             if now >= next_fb:
                 self._integrate(now - last, now)
                 last = now
-                if not self.mute_feedback:
+                if cyclic and not self.mute_feedback:
                     self._send_feedback()
                 next_fb += fb
                 if next_fb < now:
@@ -172,7 +177,7 @@ class MotorControllerEmulator:
                 a.speed = target if abs(e) <= step else a.speed + math.copysign(step, e)
                 a.position += a.speed * dt
 
-    def _send_feedback(self) -> None:
+    def _send_feedback(self, nodes: tuple[int, ...] | None = None) -> None:
         speeds = self.motor_speeds
         if self.generic:
             self._send(self.codec.feedback(speeds))
@@ -182,7 +187,7 @@ class MotorControllerEmulator:
             self._send([
                 self.codec.frame(node, "Get_Encoder_Estimates",
                                  {"Pos_Estimate": pos[i] / (2 * math.pi), "Vel_Estimate": speeds[i] / (2 * math.pi)})
-                for i, node in enumerate(self.nodes) if node not in self.silent
+                for i, node in enumerate(self.nodes) if node not in self.silent and (nodes is None or node in nodes)
             ])  # fmt: skip
 
     def _send_heartbeat(self) -> None:
@@ -209,6 +214,11 @@ class MotorControllerEmulator:
     # --- commands ----------------------------------------------------------------------------
 
     def _handle(self, msg: Any) -> None:
+        if (msg.is_remote_frame and not msg.is_extended_id and not self.generic
+                and msg.arbitration_id & 0x1F == p.CMD_GET_ENCODER_ESTIMATES and msg.arbitration_id >> 5 in self.nodes):
+            self.counters["Get_Encoder_Estimates_requests"] += 1  # an RTR request: answered with the same id
+            self._send_feedback((msg.arbitration_id >> 5,))
+            return
         f = self.codec.decode(msg, p.DEVICE)
         now = time.perf_counter()
         self.counters[f.name] += 1

@@ -7,8 +7,13 @@
 * ``odrive`` -- ODrive "CAN Simple" (``dbc/odrive.dbc``, ids of node 0): one node per wheel axis,
   frame id ``node_id << 5 | cmd_id`` (11 bit), little-endian floats. Commands Set_Input_Vel (0x00D),
   Set_Axis_State (0x007), Set_Controller_Mode (0x00B), Clear_Errors (0x018), Estop (0x002);
-  the axis sends Heartbeat (0x001) and Get_Encoder_Estimates (0x009). Reference:
-  https://docs.odriverobotics.com/v/latest/manual/can-protocol.html
+  the axis sends Heartbeat (0x001) and Get_Encoder_Estimates (0x009), cyclically or, for a remote
+  frame (RTR) under its id, on request. Reference:
+  https://docs.odriverobotics.com/v/latest/manual/can-protocol.html (firmware 0.6). The Heartbeat
+  layout decoded is 0.6's (Procedure_Result byte 5, Trajectory_Done bit 48; on 0.5.x those bytes
+  are the motor/encoder/controller flags, see the 0.5 tools/odrive-cansimple.dbc); the drive uses
+  only Axis_Error and Axis_State, which both versions put at bytes 0-4. Clear_Errors is sent with
+  DLC 1 (Identify = 0) as in 0.6; 0.5 lists DLC 0 and ignores the payload.
   The kicker is the generic KICK message or a RELAY message at a configurable id.
 
 Frames a side does not expect are not errors: :meth:`Codec.decode` raises :class:`Ignored` with
@@ -31,10 +36,12 @@ from modlearn_hw_can.config import CanDriveConfig, KickerConfig
 
 # ODrive axis states and controller modes (ODrive enums: AxisState, ControlMode, InputMode;
 # https://docs.odriverobotics.com/v/latest/fibre_types/com_odriverobotics_ODrive.html#ODrive.Axis.AxisState)
+# Any uint8 Axis_State is accepted (newer 0.6 firmware adds states above ANTICOGGING_CALIBRATION 14);
+# only CLOSED_LOOP_CONTROL counts as running.
 AXIS_IDLE = 1
 AXIS_CLOSED_LOOP = 8
-AXIS_STATES = frozenset(range(0, 15))  #: UNDEFINED (0) .. ANTICOGGING_CALIBRATION (14); 5 unused since 0.5
 CONTROL_VELOCITY = 2
+CMD_GET_ENCODER_ESTIMATES = 0x009
 
 # generic STATUS.State values and Errors bits (dbc/generic.dbc)
 STATE_IDLE, STATE_ARMED, STATE_ESTOP, STATE_FAULT = 0, 1, 2, 3
@@ -97,7 +104,7 @@ class Codec:
         self.generic = load_dbc("generic")
         kcfg: KickerConfig = cfg.kicker
         self._kick_msg = self.generic.get_message_by_name("KICK" if kcfg.message == "kick" else "RELAY")
-        self.kick_id = kcfg.frame_id if kcfg.frame_id is not None else self._kick_msg.frame_id
+        self.kick_id = cfg.kick_frame_id
 
     def check(self, msg: can.Message) -> None:
         if msg.is_error_frame:
@@ -244,6 +251,14 @@ class ODriveCodec(Codec):
 
     def estop(self, nodes: tuple[int, ...] | None = None) -> list[can.Message]:
         return [self.frame(node, "Estop") for node in (self.nodes if nodes is None else nodes)]
+
+    @staticmethod
+    def request_encoder(nodes: tuple[int, ...]) -> list[can.Message]:
+        """Get_Encoder_Estimates requests: a remote frame (RTR) under each node's id, DLC 8 (the
+        answer's length); the axis answers with the same id (docs: "Get_ messages ... requested
+        explicitly by the master ... with the RTR bit set"; 0.5 can_simple.cpp ``if (msg.rtr)``)."""
+        return [can.Message(arbitration_id=node << 5 | CMD_GET_ENCODER_ESTIMATES, is_remote_frame=True, dlc=8,
+                            is_extended_id=False) for node in nodes]  # fmt: skip
 
     def clear_errors(self) -> list[can.Message]:
         return [self.frame(node, "Clear_Errors", {"Identify": 0}) for node in self.nodes]
