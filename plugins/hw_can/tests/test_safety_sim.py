@@ -543,3 +543,20 @@ def test_feedback_age_settings_are_checked_with_one_message_naming_the_field(per
         CanDriveConfig(feedback_period_s=period, feedback_stale_periods=periods)
     bad = {e["loc"][0] for e in info.value.errors()}
     assert bad == {n for n, ok in (("feedback_period_s", ok_period), ("feedback_stale_periods", ok_periods)) if not ok}
+
+
+def test_a_silent_nodes_last_speed_is_not_held_after_it_killed_the_drive(sim_odrive):
+    clock, sim, d = make(sim_odrive)
+    try:
+        for _ in range(20):
+            cycle(d, clock, BodyVelocity(0.3, 0, 0))
+        assert d.status().wheel_speeds[2] != 0.0
+        sim.silent = {2}  # no heartbeat, no estimates: DEAD at the heartbeat timeout
+        for _ in range(60):
+            cycle(d, clock, BodyVelocity(0.3, 0, 0))
+        st_ = d.status()
+        assert st_.health is Health.DEAD and "lost heartbeat from node 2 (none for 0.5 s)" in st_.errors
+        assert any(e.startswith("node 2: stale wheel feedback") for e in st_.errors)
+        assert st_.wheel_speeds[2] == 0.0 and st_.odometry.velocity == BodyVelocity()
+    finally:
+        d.close()

@@ -391,12 +391,13 @@ class CanDrive(SafeDrive):
 
     def _feedback_fresh(self, now: float) -> bool:
         """The age of every node's last wheel feedback (ODrive Get_Encoder_Estimates, generic
-        WHEEL_FB), while supervising: older than ``feedback_stale_periods * feedback_period_s`` is
+        WHEEL_FB): older than ``feedback_stale_periods * feedback_period_s`` is
         stale -- health DEGRADED, an error naming the node and the age (once per stale spell,
         counted ``feedback_stale``), and the node's speed zeroed, not held. False while any node
         is stale (then no measured velocity is reported). With ``odrive.request_encoder`` every
-        node gets an RTR request, answered for the next ``read()``."""
-        if not self._supervising or self._dead:
+        node gets an RTR request, answered for the next ``read()``. From the end of ``activate()``
+        while ACTIVE, DEAD included (a dead node's last speed is not reported either)."""
+        if self.lifecycle is not LifecycleState.ACTIVE or not math.isfinite(self._fb_since):
             return True
         cfg = self.config
         limit = cfg.feedback_period_s * cfg.feedback_stale_periods
