@@ -560,3 +560,25 @@ def test_a_silent_nodes_last_speed_is_not_held_after_it_killed_the_drive(sim_odr
         assert st_.wheel_speeds[2] == 0.0 and st_.odometry.velocity == BodyVelocity()
     finally:
         d.close()
+
+
+@pytest.mark.parametrize("dt", [0.01, 0.05, 0.2])
+def test_polled_feedback_is_stale_after_that_many_unanswered_requests_at_any_loop_rate(sim_odrive, dt):
+    """With ``odrive.request_encoder`` the expected period is the loop's (if longer than
+    feedback_period_s): a 5 Hz loop is not stale by itself; a node that stops answering is after
+    feedback_stale_periods (10) unanswered requests."""
+    clock, sim, d = make(sim_odrive, sim_kw={"encoder_s": 0.0}, odrive={"request_encoder": True},
+                         watchdog_s=max(0.1, 2 * dt))  # a slow loop needs a longer host watchdog  # fmt: skip
+    try:
+        for _ in range(15):
+            cycle(d, clock, BodyVelocity(0.3, 0, 0), dt=dt)
+        assert d.health is Health.OK and not d.status().errors
+        assert d.status().odometry.velocity.vx == pytest.approx(0.3, abs=1e-6)
+        sim.mute_encoder = {0}  # the request of the last cycle was answered already; read k has k - 1 unanswered
+        for k in range(1, 14):
+            cycle(d, clock, BodyVelocity(0.3, 0, 0), dt=dt)
+            assert (d.status().counters.get("feedback_stale", 0) == 1) == (k - 1 > 10), (k, d.status().errors)
+        (err,) = d.status().errors
+        assert err.startswith("node 0: stale wheel feedback, no Get_Encoder_Estimates for") and d.health is Health.DEGRADED
+    finally:
+        d.close()

@@ -390,17 +390,22 @@ class CanDrive(SafeDrive):
             self._fb_seen[f.node] = stamp
 
     def _feedback_fresh(self, now: float) -> bool:
-        """The age of every node's last wheel feedback (ODrive Get_Encoder_Estimates, generic
-        WHEEL_FB): older than ``feedback_stale_periods * feedback_period_s`` is
-        stale -- health DEGRADED, an error naming the node and the age (once per stale spell,
-        counted ``feedback_stale``), and the node's speed zeroed, not held. False while any node
-        is stale (then no measured velocity is reported). With ``odrive.request_encoder`` every
-        node gets an RTR request, answered for the next ``read()``. From the end of ``activate()``
-        while ACTIVE, DEAD included (a dead node's last speed is not reported either)."""
+        """Check the age of every node's last wheel feedback (ODrive Get_Encoder_Estimates,
+        generic WHEEL_FB), from the end of ``activate()`` while ACTIVE (DEAD included). Older than
+        ``feedback_stale_periods`` periods is stale -- health DEGRADED, an error naming the node
+        and the age (once per stale spell, counted ``feedback_stale``), the node's speed zeroed,
+        not held. The period is ``feedback_period_s``; with ``odrive.request_encoder`` the time
+        since the previous ``read()`` (or ``activate()``) if longer, so that stale means that
+        many unanswered requests; every node then gets an RTR request, answered for the next
+        ``read()``. Returns False while any node is stale (no measured velocity then)."""
         if self.lifecycle is not LifecycleState.ACTIVE or not math.isfinite(self._fb_since):
             return True
         cfg = self.config
-        limit = cfg.feedback_period_s * cfg.feedback_stale_periods
+        polling = cfg.profile == "odrive" and cfg.odrive.request_encoder
+        period = cfg.feedback_period_s
+        if polling:  # since the previous request (the previous read, or the end of activate)
+            period = max(period, now - (self._fb_since if self._last_read is None else self._last_read))
+        limit = period * cfg.feedback_stale_periods
         what = "Get_Encoder_Estimates" if cfg.profile == "odrive" else "WHEEL_FB"
         for i, node in enumerate(self.nodes):
             age = now - max(self._fb_seen.get(node, -math.inf), self._fb_since)
@@ -411,13 +416,13 @@ class CanDrive(SafeDrive):
                 self._fb_stale.add(node)
                 self._count("feedback_stale")
                 self._error(f"node {node}: stale wheel feedback, no {what} for {age:.3f} s (expected every "
-                            f"{cfg.feedback_period_s} s, stale after {limit:.3g} s); its speed is not used")
+                            f"{period:.3g} s, stale after {limit:.3g} s); its speed is not used")
             self._degrade()
             if cfg.profile == "generic":
                 self._motor_fb = [0.0] * self.n_wheels
             else:
                 self._motor_fb[i] = 0.0
-        if cfg.profile == "odrive" and cfg.odrive.request_encoder:
+        if polling:
             self._count("encoder_requests", len(self.nodes))
             self._send(self.codec.request_encoder(self.nodes))
         return not self._fb_stale
