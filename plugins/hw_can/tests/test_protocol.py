@@ -107,7 +107,7 @@ def test_odrive_kicker_ids_refused_where_any_odrive_sends_cyclically(frame_id, m
 def test_default_kicker_ids():
     assert CanDriveConfig().kick_frame_id == 0x101
     assert CanDriveConfig(kicker=KickerConfig(message="relay")).kick_frame_id == 0x300
-    for message in ("kick", "relay"):  # odrive profile: node 63, cmd 0x1E (not a CAN Simple message)
+    for message in ("kick", "relay"):  # odrive profile: node 63, cmd 0x1E
         cfg = CanDriveConfig(profile="odrive", kicker=KickerConfig(message=message))
         assert cfg.kick_frame_id == 0x7FE and ODriveCodec(cfg).kick(1).arbitration_id == 0x7FE
     assert CanDriveConfig(profile="odrive", odrive=ODriveConfig(node_ids=(8, 9, 10))).kick_frame_id == 0x7FE

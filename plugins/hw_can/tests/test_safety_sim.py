@@ -579,6 +579,7 @@ def test_polled_feedback_is_stale_after_that_many_unanswered_requests_at_any_loo
             cycle(d, clock, BodyVelocity(0.3, 0, 0), dt=dt)
             assert (d.status().counters.get("feedback_stale", 0) == 1) == (k - 1 > 10), (k, d.status().errors)
         (err,) = d.status().errors
-        assert err.startswith("node 0: stale wheel feedback, no Get_Encoder_Estimates for") and d.health is Health.DEGRADED
+        assert err.startswith("node 0: stale wheel feedback, no Get_Encoder_Estimates for")
+        assert d.health is Health.DEGRADED
     finally:
         d.close()

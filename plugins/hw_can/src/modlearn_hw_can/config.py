@@ -14,8 +14,8 @@ DEFAULT_BITRATE = {"generic": 1_000_000, "odrive": 250_000}
 #: CAN Simple command ids that every ODrive sends cyclically by default, at its node id
 #: (can_simple.cpp ``service_stack``: Heartbeat, Get_Encoder_Estimates)
 ODRIVE_CYCLIC_CMDS = {0x001: "Heartbeat", 0x009: "Get_Encoder_Estimates"}
-#: the kicker's default frame id under the odrive profile: node 63, cmd 0x1E, which is not a message
-#: of the CAN Simple table (0x000-0x01C in the 0.5 docs/figures/can-protocol.csv); lowest priority
+#: the kicker's default frame id under the odrive profile: node 63, cmd 0x1E, beyond the CAN Simple
+#: table's 0x000-0x01C (0.5 docs/figures/can-protocol.csv); neither cyclic nor a command we send
 ODRIVE_KICK_ID = 0x7FE
 
 
