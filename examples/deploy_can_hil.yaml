@@ -18,8 +18,7 @@ drive:
   kind: can
   interface: virtual   # python-can's in-process bus; socketcan + vcan0/can0 across processes
   channel: modlearn-hil
-  bitrate: 1000000
-  profile: generic     # or odrive (one node per wheel axis, see odrive.node_ids)
+  profile: generic     # or odrive (one node per wheel axis, see odrive.node_ids); bitrate: the profile's (odrive 250 kbit/s)
   kinematics:
     wheel_angles_deg: [60, 180, 300]
     wheel_distance: 0.17
