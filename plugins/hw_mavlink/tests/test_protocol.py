@@ -92,7 +92,7 @@ def test_pilot_steer_type_and_dead_zone_checks():
         RcOverrideConfig(steering_dz=400)
     from modlearn_hw_mavlink.config import VehicleConfig
 
-    with pytest.raises(ValidationError, match="emulator.pilot_steer_type: PILOT_STEER_TYPE 1"):
+    with pytest.raises(ValidationError, match="pilot_steer_type: PILOT_STEER_TYPE 1"):
         VehicleConfig(pilot_steer_type=1)
     v = VehicleConfig()
     assert (v.pilot_steer_type, v.throttle_dz, v.steering_dz, v.lateral_dz) == (0, 30, 30, 0)  # ArduPilot's defaults

@@ -50,7 +50,25 @@ def _dz(channel: str, default: int) -> Any:
                                                                      if default else "; RC_Channel DZ default 0)"))
 
 
-class RcOverrideConfig(_Strict):
+class RoverRcParameters(_Strict):
+    """The vehicle's parameters an RC override depends on: the drive's RC settings say what it
+    assumes (``rc``), the fake vehicle's what it has (``emulator``)."""
+
+    pilot_steer_type: int = Field(0, description="the vehicle's PILOT_STEER_TYPE: 0 (ArduPilot's default) or 2 "
+                                  "reverse the steering input while the throttle input is negative, so the drive "
+                                  "negates it then; 3 leaves it; 1 (two paddles) is refused (Rover/mode.cpp "
+                                  "Mode::get_pilot_input)")  # fmt: skip
+    throttle_dz: int = _dz("throttle", ROVER_DEFAULT_DZ)
+    steering_dz: int = _dz("steering", ROVER_DEFAULT_DZ)
+    lateral_dz: int = _dz("lateral", 0)
+
+    @field_validator("pilot_steer_type")
+    @classmethod
+    def _steer_type(cls, v: int) -> int:
+        return check_pilot_steer_type(v, "pilot_steer_type")
+
+
+class RcOverrideConfig(RoverRcParameters):
     """RC_CHANNELS_OVERRIDE in a manual-style mode (ArduPilot Rover MANUAL on an omni frame).
 
     ArduPilot Rover reads steering from RCMAP_ROLL (default channel 1), throttle from
@@ -78,17 +96,6 @@ class RcOverrideConfig(_Strict):
     reverse_throttle: bool = False
     reverse_lateral: bool = False
     reverse_steering: bool = False
-    pilot_steer_type: int = Field(0, description="the vehicle's PILOT_STEER_TYPE: 0 (ArduPilot's default) or 2 "
-                                  "reverse the steering while reversing, so the drive negates it then; 3 leaves it; "
-                                  "1 (two paddles) is refused (Rover/mode.cpp Mode::get_pilot_input)")  # fmt: skip
-    throttle_dz: int = _dz("throttle", ROVER_DEFAULT_DZ)
-    steering_dz: int = _dz("steering", ROVER_DEFAULT_DZ)
-    lateral_dz: int = _dz("lateral", 0)
-
-    @field_validator("pilot_steer_type")
-    @classmethod
-    def _steer_type(cls, v: int) -> int:
-        return check_pilot_steer_type(v, "rc.pilot_steer_type")
 
     @model_validator(mode="after")
     def _check(self) -> RcOverrideConfig:
@@ -131,7 +138,7 @@ class KickerConfig(_Strict):
     min_interval_s: float = Field(0.5, ge=0, description="at most one kick per this many seconds")
 
 
-class VehicleConfig(_Strict):
+class VehicleConfig(RoverRcParameters):
     """The fake vehicle (``make_emulator``, tests): an autopilot that integrates the commanded
     body velocity with limits and reports it back as telemetry."""
 
@@ -148,16 +155,6 @@ class VehicleConfig(_Strict):
         None, description="GUIDED/OFFBOARD body velocity moves sideways (default: px4 yes, ardupilot_rover no)"
     )
     battery_v: float = Field(12.6, gt=0)
-    pilot_steer_type: int = Field(0, description="the vehicle's PILOT_STEER_TYPE (ArduPilot default 0: the steering "
-                                  "input reversed while the throttle input is negative)")  # fmt: skip
-    throttle_dz: int = _dz("throttle", ROVER_DEFAULT_DZ)
-    steering_dz: int = _dz("steering", ROVER_DEFAULT_DZ)
-    lateral_dz: int = _dz("lateral", 0)
-
-    @field_validator("pilot_steer_type")
-    @classmethod
-    def _steer_type(cls, v: int) -> int:
-        return check_pilot_steer_type(v, "emulator.pilot_steer_type")
 
 
 class MavlinkDriveConfig(ComponentConfig):
