@@ -62,6 +62,15 @@ def test_verbose_quiet_and_the_run_log(info_plugin, tmp_path, monkeypatch):
         assert " DEBUG modlearn: provenance: " in log and "ended: completed after 3 trials" in log
 
 
+def test_root_quiet_silences_the_progress_too(info_plugin, tmp_path, monkeypatch):
+    cfg = toy_yaml(tmp_path)
+    loud = cli(["train", str(cfg), "--run-dir", "loud"], tmp_path, monkeypatch)
+    quiet = cli(["-q", "train", str(cfg), "--run-dir", "quiet"], tmp_path, monkeypatch)
+    assert loud.exit_code == 0 and quiet.exit_code == 0, (loud.stderr, quiet.stderr)
+    assert "trials" in loud.stderr and quiet.stderr == ""  # the progress lines name the trials
+    assert (tmp_path / "quiet" / "metrics.jsonl").read_text().count("\n") == 3
+
+
 def test_verbose_and_quiet_together_is_a_usage_error(toy_registry, tmp_path, monkeypatch):
     res = cli(["-v", "-q", "plugins"], tmp_path, monkeypatch)
     assert res.exit_code == 2 and "-v/--verbose and -q/--quiet cannot be given together" in res.stderr

@@ -46,7 +46,7 @@ def _root(
         bool, typer.Option("--version", "-V", callback=_version, is_eager=True, help="print the version and exit")
     ] = False,
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="log DEBUG messages on stderr too")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="log warnings and errors only on stderr")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="log warnings and errors only on stderr, no progress")] = False,
 ) -> None:
     """modlearn: modular learning and learning schedules for robots."""
     if verbose and quiet:

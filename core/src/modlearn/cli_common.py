@@ -23,6 +23,7 @@ from pydantic import ValidationError
 from rich.console import Console
 
 from modlearn.config import CONFIG_KINDS, ConfigError, load_config
+from modlearn.logs import stderr_quiet
 from modlearn.plugins import get_plugins
 
 #: set to 1 to see the traceback of an unexpected error (a bug) instead of its one-line message
@@ -147,7 +148,8 @@ class ProgressReport:
     On a terminal, a rich progress bar. Anywhere else (a pipe, a log file, CI) plain lines, no bar
     and no wrapping at 80 columns: the first unit, then one line whenever ``every_n`` units
     (default: a twentieth of the total, at least 10) or ``every_s`` seconds have passed since the last line,
-    and the last one. ``enabled=False`` prints nothing. ``clock`` (seconds, monotonic) is
+    and the last one. ``enabled=False`` prints nothing, nor does the root option ``-q``
+    (:func:`modlearn.logs.stderr_quiet`). ``clock`` (seconds, monotonic) is
     injectable for tests; ``console`` defaults to :data:`err`.
 
     Use as a context manager (or :meth:`start`, :meth:`stop`); :meth:`update` sets the count,
@@ -159,7 +161,8 @@ class ProgressReport:
         console: Console | None = None, clock: Callable[[], float] = time.monotonic, every_n: int | None = None,
         every_s: float = 10.0,
     ) -> None:  # fmt: skip
-        self.description, self.total, self.unit, self.enabled = description, max(0, int(total)), unit, enabled
+        self.description, self.total, self.unit = description, max(0, int(total)), unit
+        self.enabled = enabled and not stderr_quiet()
         self.completed = self._first = min(max(int(completed), 0), self.total)
         self.console = console if console is not None else err
         self.clock, self.every_s = clock, float(every_s)

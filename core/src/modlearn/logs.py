@@ -57,6 +57,11 @@ def setup_cli(level: int) -> logging.Handler:
     return handler
 
 
+def stderr_quiet() -> bool:
+    """The command line was asked for warnings and errors only (``-q``): progress reports stay off too."""
+    return any(isinstance(h, _Stderr) and h.level > logging.INFO for h in log.handlers)
+
+
 class RunLog:
     """The log file of one run (``RUN_DIR/train.log``, appended to on resume); :meth:`close` removes
     it from the logger. While it is open the logger passes DEBUG (if nobody set its level)."""
