@@ -33,7 +33,7 @@ from pydantic import Field
 from modlearn.gates.evidence import FitConfig, TrialFit
 from modlearn.gates.paper import SignalWindow, WindowConfig
 from modlearn.gates.state import field, flag, index, n_modules
-from modlearn.interfaces import Gate, GateDecision, GateInput
+from modlearn.interfaces import Gate, GateDecision, GateInput, Transition
 
 
 class FitGateConfig(FitConfig, WindowConfig):
@@ -46,6 +46,15 @@ class FitGateConfig(FitConfig, WindowConfig):
     alarm_llr: float = Field(
         20.0, gt=0, description="log-likelihood ratio (wrong : right) over a trial at which a module is wrong"
     )
+    surprise_ends: int | None = Field(
+        None,
+        ge=1,
+        description="None: off. Else a module is also added when this many trials within surprise_window ended "
+        "unforeseen: the last transition new to every module that knows its pair (p (N + 1) < 1/2), at a pair every "
+        "mature module knows; such an end counts again when it recurs (the module that ran the first one learned "
+        "it). A short trial's end is evidence its few steps cannot sum to alarm_llr",
+    )
+    surprise_window: int = Field(50, ge=1, description="the trials over which surprise_ends are counted")
 
 
 class FitGate(Gate):
@@ -60,16 +69,37 @@ class FitGate(Gate):
         self._window = SignalWindow(self.config.window)
         self._fit = TrialFit(self.config)
         self._alarmed = False
+        self._trial = 0  # trials begun (surprise_ends)
+        self._surprise_trials: list[int] = []  # the trials (of the last surprise_window) that ended unforeseen
+        self._surprise_ends: set[tuple[int, int, int]] = set()  # their last transitions (s, a, s')
 
     def begin_trial(self) -> None:
         self._fit.end_trial(learn=not self._alarmed)
         self._window.clear()
         self._alarmed = False
+        self._trial += 1
 
     def add_module(self) -> None:
         super().add_module()
         self._window.clear()  # the new module has no history in the window
         self._fit.add_module()
+        self._surprise_trials, self._surprise_ends = [], set()  # the new module is fed the surprise
+
+    def _surprise_alarm(self, t: Transition, p: list[float], visits: list[float]) -> bool:
+        """This trial ended unforeseen (``surprise_ends``, see its description) and is the
+        ``surprise_ends``-th such trial of the last ``surprise_window``."""
+        c = self.config
+        mature = self._fit.mature()
+        if not any(mature) or any(m and v < c.min_visits for m, v in zip(mature, visits, strict=True)):
+            return False  # no mature module, or one that does not know the pair
+        end = (t.state, t.action, t.next_state)
+        foreseen = any(v >= c.min_visits and pi * (v + 1) >= 0.5 for pi, v in zip(p, visits, strict=True))
+        if foreseen and end not in self._surprise_ends:
+            return False
+        self._surprise_ends.add(end)
+        self._surprise_trials = [k for k in self._surprise_trials if k > self._trial - c.surprise_window]
+        self._surprise_trials.append(self._trial)
+        return len(self._surprise_trials) >= c.surprise_ends  # type: ignore[operator]
 
     def remove_module(self, index: int, into: int) -> None:
         super().remove_module(index, into)
@@ -108,12 +138,18 @@ class FitGate(Gate):
         fit.note_selected(self.selected)
         fit.step_llr(t, p, visits, unseen.tolist())
         all_bad = fit.all_wrong(alarm)  # every module mature and wrong (section 3.4)
+        if c.surprise_ends is not None and t.terminal and self._surprise_alarm(t, p, visits):
+            all_bad = True
         self._alarmed |= all_bad
         return GateDecision(self.selected, all_bad, np.array(log_g))
 
     def state_dict(self) -> dict[str, Any]:
-        return {"selected": self.selected, "n_modules": self.n_modules, "fit": self._fit.state_dict(),
-                "alarmed": self._alarmed, "window": self._window.state()}  # fmt: skip
+        state = {"selected": self.selected, "n_modules": self.n_modules, "fit": self._fit.state_dict(),
+                 "alarmed": self._alarmed, "window": self._window.state()}  # fmt: skip
+        if self.config.surprise_ends is not None:
+            state["surprise"] = {"trial": self._trial, "trials": list(self._surprise_trials),
+                                 "ends": [list(e) for e in sorted(self._surprise_ends)]}  # fmt: skip
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         n = n_modules(state, "")
@@ -124,5 +160,24 @@ class FitGate(Gate):
         for _ in range(n):
             fit.add_module()
         fit.load_state_dict(field(state, "fit", ""), n)
+        surprise = self._read_surprise(state) if self.config.surprise_ends is not None else (0, [], set())
         self.n_modules, self.selected, self._fit, self._alarmed = n, selected, fit, alarmed
         self._window.restore(window)
+        self._trial, self._surprise_trials, self._surprise_ends = surprise
+
+    @staticmethod
+    def _read_surprise(state: dict[str, Any]) -> tuple[int, list[int], set[tuple[int, int, int]]]:
+        surprise = field(state, "surprise", "")
+        trial = field(surprise, "trial", "surprise.")
+        if not isinstance(trial, int) or isinstance(trial, bool) or trial < 0:
+            raise ValueError(f"surprise.trial: {trial!r} is not a trial count")
+        trials = field(surprise, "trials", "surprise.")
+        if not isinstance(trials, list) or any(not isinstance(k, int) or isinstance(k, bool) or not 0 <= k <= trial
+                                                for k in trials):  # fmt: skip
+            raise ValueError(f"surprise.trials: expected trial numbers up to {trial}, got {str(trials)[:80]}")
+        ends = field(surprise, "ends", "surprise.")
+        if not isinstance(ends, list) or any(not isinstance(e, list) or len(e) != 3 or
+                                             any(not isinstance(x, int) or isinstance(x, bool) or x < 0 for x in e)
+                                             for e in ends):  # fmt: skip
+            raise ValueError(f"surprise.ends: expected [state, action, next_state] triples, got {str(ends)[:80]}")
+        return trial, list(trials), {(e[0], e[1], e[2]) for e in ends}
