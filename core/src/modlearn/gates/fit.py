@@ -20,6 +20,14 @@ in the other situation.
 Section 3.4's "all gating signals are small" is decided per module by :class:`TrialFit`'s
 log-likelihood ratio (wrong : right) summed over the trial (the opponent keeps its policy within
 a trial): a module is added when every mature module is :meth:`TrialFit.wrong` at ``alarm_llr``.
+
+Beyond the paper, off by default: with ``surprise_ends`` = k a module is also added when k trials
+within the last ``surprise_window`` ended unforeseen: the trial's last transition new to every
+module that knows its pair (it expects fewer than half an occurrence: p (N + 1) < 1/2), at a pair
+every mature module knows. A trial that ends after a few steps cannot sum to ``alarm_llr``, but
+its end at a pair seen in hundreds of trials, as no module has seen it end, is rare under any of
+them. The module that ran the first such trial learns its end; the same end counts again when it
+recurs (docs/results-beyond.md: the novel opponent that intercepts in the opening).
 """
 
 from __future__ import annotations
