@@ -20,8 +20,9 @@ agent:
   planner:
     kind: dp_robust
     gamma: 0.99
-    epsilon: 0.0       # explore by the model alone: a pair never tried is worth 0, above any known pair that only costs
+    epsilon: 0.0       # explore by the model alone: a pair never tried is worth unknown_value
     return_weight: 1.0 # observed returns weigh m / (m + 1) against eq. 3's model value (m: the pair's trials)
+    unknown_value: 0.3 # above a known quick failure by the step costs of ~30 steps: a module goes that far to try a pair
   gate:
     kind: fit
     window: 10

@@ -94,3 +94,27 @@ def test_states_without_rows_and_empty_model():
     p.plan(empty)
     np.testing.assert_array_equal(planner_q(p, S), np.full((S, A), 0.25))
     assert p.act(0, explore=False) in range(A)
+
+
+def _quick_failure_chain(k: int) -> PlanningModel:
+    """State 0: action 0 fails at once (terminal, reward -0.04: a known quick failure), action 1
+    walks a known corridor 1 .. k-1 (reward -0.01 a step; action 1 there ends a trial at -0.5)
+    to state k, whose pairs were never tried (no rows)."""
+    rows = [(0, 0, 0, -0.04, True), (0, 1, 1, -0.01, False)]
+    for s in range(1, k):
+        rows += [(s, 0, s + 1, -0.01, False), (s, 1, s, -0.5, True)]
+    st, ac, nx, rw, tm = (np.array(c) for c in zip(*rows, strict=True))
+    return PlanningModel(k + 1, 2, st.astype(np.int64), ac.astype(np.int64), np.arange(len(rows) + 1, dtype=np.int64),
+                         nx.astype(np.int64), np.ones(len(rows)), rw.astype(float), tm.astype(bool))  # fmt: skip
+
+
+@pytest.mark.parametrize(("unknown_value", "explores"), [(0.0, False), (0.3, True)])
+def test_a_known_quick_failure_against_a_pair_never_tried_eight_steps_away(unknown_value, explores):
+    """docs/results.md, "a pair never tried is worth 0.3": with unknown pairs worth 0 a known
+    failure that costs 0.04 beats walking 8 known steps to try one; with 0.3 the walk wins."""
+    p = DPPlanner(DPPlanner.Config(gamma=0.99, tol=1e-9, unknown_value=unknown_value, epsilon=0.0),
+                  n_states=9, n_actions=2)  # fmt: skip
+    p.plan(_quick_failure_chain(8))
+    walk = sum(-0.01 * 0.99**i for i in range(8)) + 0.99**8 * unknown_value  # eq. 3 along the corridor
+    np.testing.assert_allclose(p.q_values(0), [-0.04, walk], atol=1e-6)
+    assert p.act(0, explore=False) == (1 if explores else 0)
