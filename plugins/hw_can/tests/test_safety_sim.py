@@ -36,6 +36,17 @@ def make(sim_odrive, profile: str = "odrive", sim_kw: dict | None = None, **cfg)
     return clock, sim, d
 
 
+def make_generic(sim_generic):
+    """The generic profile's drive on its simulated controller, configured and active, at time 0."""
+    clock = SimClock()
+    cfg = CanDriveConfig(profile="generic")
+    sim = sim_generic(clock, cfg)
+    d = CanDrive(cfg, bus_factory=sim.bus, threads=False, clock=clock)
+    d.configure()
+    d.activate()
+    return clock, cfg, sim, d
+
+
 def cycle(d: CanDrive, clock: SimClock, v: BodyVelocity = BodyVelocity(), dt: float = 0.01) -> None:
     clock.advance(dt)
     d.read()
@@ -94,12 +105,7 @@ def test_odrive_command_path_sends_only_finite_in_limit_speeds(sim_odrive, cmds)
 @given(cmds=st.lists(st.tuples(any_float, any_float, any_float, st.floats(0, 0.2)), min_size=1, max_size=15))
 def test_generic_command_path_sends_only_finite_in_limit_speeds(sim_generic, cmds):
     """The generic controller's WHEEL_CMD, decoded with its DBC as the controller does."""
-    clock = SimClock()
-    cfg = CanDriveConfig(profile="generic")
-    sim = sim_generic(clock, cfg)
-    d = CanDrive(cfg, bus_factory=sim.bus, threads=False, clock=clock)
-    d.configure()
-    d.activate()
+    clock, cfg, sim, d = make_generic(sim_generic)
     try:
         for vx, vy, w, dt in cmds:
             clock.advance(dt)
@@ -486,12 +492,7 @@ def test_a_gap_in_the_encoder_messages_degrades_exactly_when_it_exceeds_the_conf
 
 
 def test_generic_wheel_feedback_is_supervised_too(sim_generic):
-    clock = SimClock()
-    cfg = CanDriveConfig(profile="generic")
-    sim = sim_generic(clock, cfg)
-    d = CanDrive(cfg, bus_factory=sim.bus, threads=False, clock=clock)
-    d.configure()
-    d.activate()
+    clock, _cfg, sim, d = make_generic(sim_generic)
     try:
         for _ in range(20):
             cycle(d, clock, BodyVelocity(0.3, 0, 0))
