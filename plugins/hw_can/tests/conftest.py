@@ -33,7 +33,9 @@ def no_thread_left(modlearn_no_thread_left):
 #         cyclic, or on request: "Get_ messages ... can be enabled as Cyclic Messages or requested
 #         explicitly by the master ... with the RTR bit set" (a remote frame under the same id)
 #   0x00B Set_Controller_Mode (u32 control mode, u32 input mode)
-#   0x00D Set_Input_Vel (f32 Input_Vel [rev/s], f32 Input_Torque_FF [Nm])
+#   0x00D Set_Input_Vel (f32 Input_Vel [rev/s], f32 Input_Torque_FF [Nm]): stored in any axis state and kept
+#         through IDLE; closed loop starts on the stored value (0.5 can_simple.cpp set_input_vel_callback
+#         writes controller input_vel_ whatever the state; Axis::start_closed_loop_control does not reset it)
 #   0x018 Clear_Errors
 
 import struct  # noqa: E402
@@ -48,7 +50,12 @@ ESTOP_REQUESTED = 0x2000000  # AxisError of firmware 0.6 (odrive-cansimple 0.6 D
 
 class SimAxis:
     def __init__(self) -> None:
-        self.state, self.error, self.vel, self.pos = IDLE, 0, 0.0, 0.0
+        self.state, self.error, self.input_vel, self.pos = IDLE, 0, 0.0, 0.0
+
+    @property
+    def vel(self) -> float:
+        """The axis turns at its input velocity in closed loop only."""
+        return self.input_vel if self.state == CLOSED_LOOP else 0.0
 
 
 class SimODrive:
@@ -69,6 +76,7 @@ class SimODrive:
         self.mute_encoder: set[int] = set()
         self.drop_estop: set[int] = set()
         self.refuse_closed_loop: set[int] = set()
+        self.closed_loop_entries: list[tuple[int, float]] = []  # (node, input_vel [rev/s]) on entering closed loop
         self.to_host: deque = deque()
         self.from_host: list[tuple[float, can.Message]] = []  # (time, frame)
         self._next_hb = self._next_enc = clock()
@@ -91,16 +99,18 @@ class SimODrive:
             return
         data = bytes(msg.data)
         if cmd == ESTOP and node not in self.drop_estop:
-            ax.state, ax.vel = IDLE, 0.0
+            ax.state = IDLE
             ax.error |= ESTOP_REQUESTED
         elif cmd == SET_AXIS_STATE and len(data) >= 4:
             want = struct.unpack_from("<I", data)[0]
             if want == CLOSED_LOOP and ax.error == 0 and node not in self.refuse_closed_loop:
+                if ax.state != CLOSED_LOOP:
+                    self.closed_loop_entries.append((node, ax.input_vel))
                 ax.state = CLOSED_LOOP
             elif want == IDLE:
-                ax.state, ax.vel = IDLE, 0.0
-        elif cmd == SET_INPUT_VEL and len(data) == 8 and ax.state == CLOSED_LOOP:
-            ax.vel = struct.unpack("<ff", data)[0]
+                ax.state = IDLE
+        elif cmd == SET_INPUT_VEL and len(data) == 8:
+            ax.input_vel = struct.unpack("<ff", data)[0]
         elif cmd == CLEAR_ERRORS:
             ax.error = 0
 

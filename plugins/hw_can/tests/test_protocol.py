@@ -45,7 +45,8 @@ def test_odrive_wheels_in_rev_per_s_and_golden_arm():
     assert bytes(msgs[0].data) == bytes.fromhex("0000803f 00000000")  # 1.0 rev/s
     arm = codec.arm(True)
     assert (arm[0].arbitration_id, bytes(arm[0].data)) == (0x00B, bytes.fromhex("02000000 01000000"))
-    assert (arm[1].arbitration_id, bytes(arm[1].data)) == (0x007, bytes.fromhex("08000000 00000000"))
+    assert (arm[1].arbitration_id, bytes(arm[1].data)) == (0x00D, bytes.fromhex("00000000 00000000"))  # input 0
+    assert (arm[2].arbitration_id, bytes(arm[2].data)) == (0x007, bytes.fromhex("08000000 00000000"))
 
 
 def test_odrive_heartbeat_and_encoder_decode():
@@ -156,3 +157,15 @@ def test_odrive_wrong_node_and_unknown_cmd():
 def test_dbcs_ship_as_package_data():
     assert {m.name for m in load_dbc("odrive").messages} >= {"Heartbeat", "Set_Input_Vel", "Clear_Errors"}
     assert load_dbc("generic").get_message_by_name("ESTOP").frame_id == 0x001
+
+
+@given(mode=st.integers(-(2**31), 2**31 - 1))
+def test_only_the_input_modes_that_follow_set_input_vel_are_accepted(mode):
+    """ODrive InputMode under velocity control: PASSTHROUGH 1 and VEL_RAMP 2 follow Set_Input_Vel;
+    INACTIVE 0 keeps the last setpoint ("Setpoints retain their last value", odrive-interface.yaml)
+    and the others take it from a filter, a trajectory or another axis: a zero would not stop."""
+    if mode in (1, 2):
+        assert ODriveConfig(input_mode=mode).input_mode == mode
+    else:
+        with pytest.raises(ValidationError):
+            ODriveConfig(input_mode=mode)

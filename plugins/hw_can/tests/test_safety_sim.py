@@ -584,3 +584,28 @@ def test_polled_feedback_is_stale_after_that_many_unanswered_requests_at_any_loo
         assert d.health is Health.DEGRADED
     finally:
         d.close()
+
+
+@settings(max_examples=30, **SETTINGS)
+@given(stale=st.lists(f32, min_size=3, max_size=3))
+def test_activation_zeroes_the_input_velocity_an_axis_kept_before_it_enters_closed_loop(sim_odrive, stale):
+    """An ODrive axis keeps its last Set_Input_Vel through IDLE and closed loop starts on it (0.5
+    can_simple.cpp stores the input in any state; Axis::start_closed_loop_control does not reset it):
+    after a host crash or an ODrive watchdog trip a new activation would spin each wheel at the old
+    speed until the first write(). Every axis must enter closed loop with input_vel 0."""
+    clock = SimClock(10.0)
+    sim = sim_odrive(clock, NODES)
+    for n, v in zip(NODES, stale, strict=True):
+        sim.axes[n].input_vel = v  # what the previous host left behind
+    d = CanDrive(CanDriveConfig(profile="odrive"), bus_factory=sim.bus, threads=False, clock=clock)
+    try:
+        d.configure()
+        d.activate()
+        assert sorted(n for n, _ in sim.closed_loop_entries) == list(NODES)
+        assert all(v == 0.0 for _, v in sim.closed_loop_entries), sim.closed_loop_entries
+        for n in NODES:  # per node: Set_Input_Vel 0 sent before Set_Axis_State CLOSED_LOOP
+            frames = [(m.arbitration_id & 0x1F, bytes(m.data)) for _, m in sim.from_host if m.arbitration_id >> 5 == n]
+            closed = frames.index((SET_STATE, struct.pack("<Q", proto.AXIS_CLOSED_LOOP)))
+            assert (VEL, struct.pack("<ff", 0.0, 0.0)) in frames[:closed]
+    finally:
+        d.close()

@@ -56,7 +56,12 @@ class ODriveConfig(_Strict):
     """ODrive CAN Simple: one node per wheel axis, in wheel order."""
 
     node_ids: tuple[int, ...] = Field((0, 1, 2), description="CAN node id of each wheel's axis (0..63)")
-    input_mode: int = Field(1, ge=0, description="1 passthrough, 2 velocity ramp")
+    # ODrive InputMode (same numbers in 0.5 and 0.6): under CONTROL_MODE_VELOCITY only PASSTHROUGH (1) and
+    # VEL_RAMP (2) follow Set_Input_Vel. INACTIVE (0) leaves the setpoint where it was, and POS_FILTER (3),
+    # MIX_CHANNELS (4), TRAP_TRAJ (5), TORQUE_RAMP (6), MIRROR (7), TUNING (8) take it from elsewhere (0.5
+    # Controller::update), so a zero velocity would not stop the wheel.
+    input_mode: Literal[1, 2] = Field(1, description="1 passthrough, 2 velocity ramp (the input modes that "
+                                      "follow Set_Input_Vel)")
     request_encoder: bool = Field(
         False, description="each read() requests Get_Encoder_Estimates from every node by a remote frame (RTR), "
         "answered for the next read(): for axes whose cyclic encoder message is off (encoder_msg_rate_ms 0)",

@@ -9,7 +9,9 @@ ODrive Heartbeat per node) every ``heartbeat_period_s``, and enforces its own wa
 velocity command for ``watchdog_s`` stops the motors (generic: error bit, cleared by the next
 command; ODrive: axis error and IDLE, latched until Clear_Errors and a new closed-loop request).
 E-stop is latched (generic: until CLEAR_ERRORS; ODrive: per axis, the node's axis IDLE with
-ESTOP_REQUESTED until Clear_Errors). Fault injection: ``silent`` (nodes without heartbeats),
+ESTOP_REQUESTED until Clear_Errors). An ODrive axis keeps its last Set_Input_Vel through IDLE
+(a watchdog trip, an e-stop, Set_Axis_State IDLE) and turns at it again in closed loop, as the
+firmware does (0.5 ``can_simple.cpp`` stores the input in any state). Fault injection: ``silent`` (nodes without heartbeats),
 ``drop_estop`` (ODrive nodes that ignore Estop), ``mute_feedback``. Kicks (KICK or RELAY at the
 configured id) are counted with ``kicks``.
 
@@ -164,11 +166,11 @@ class MotorControllerEmulator:
             for a in self.axes:
                 if a.armed and not self.estop and now - a.last_cmd > self.ecfg.watchdog_s:
                     self.watchdog_trips += 1
-                    a.target = 0.0
                     if self.generic:
+                        a.target = 0.0
                         self._errors |= p.ERR_WATCHDOG
                         a.last_cmd = now  # trip once per silence
-                    else:
+                    else:  # the axis goes IDLE; its input velocity is kept, as on an ODrive
                         a.error |= AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
                         a.armed = False
                 stopped = self.estop if self.generic else a.estop
@@ -270,7 +272,7 @@ class MotorControllerEmulator:
             if f.node in self.drop_estop:
                 self.counters["estop_dropped"] += 1
                 return
-            a.target, a.armed, a.estop = 0.0, False, True
+            a.armed, a.estop = False, True
             a.error |= AXIS_ERROR_ESTOP_REQUESTED
             self.estop = True
         elif f.name == "Clear_Errors":
@@ -281,12 +283,9 @@ class MotorControllerEmulator:
             if want == p.AXIS_CLOSED_LOOP and a.error == 0 and not a.estop:
                 a.armed, a.last_cmd = True, now
             elif want == p.AXIS_IDLE:
-                a.armed, a.target = False, 0.0
-        elif f.name == "Set_Input_Vel":
+                a.armed = False
+        elif f.name == "Set_Input_Vel":  # stored in any state (the axis turns at it in closed loop only)
             self.last_command_rx = now
             v = float(s["Input_Vel"]) * 2 * math.pi
             a.last_cmd = now
-            if not math.isfinite(v):
-                v = 0.0
-            if a.armed and not a.estop:
-                a.target = v
+            a.target = v if math.isfinite(v) else 0.0

@@ -264,11 +264,18 @@ class ODriveCodec(Codec):
         return [self.frame(node, "Clear_Errors", {"Identify": 0}) for node in self.nodes]
 
     def arm(self, armed: bool) -> list[can.Message]:
+        """Arming: Set_Controller_Mode (velocity), Set_Input_Vel 0, then Set_Axis_State CLOSED_LOOP,
+        per node. The zero comes before closed loop because an axis keeps its last input_vel
+        through IDLE and closed loop starts on it (0.5 ``can_simple.cpp`` stores Set_Input_Vel in any
+        state; ``Axis::start_closed_loop_control`` does not reset it): after a host crash or a
+        device watchdog trip the wheel would resume the old speed until the first ``write()``.
+        Disarming: Set_Axis_State IDLE."""
         out = []
         for node in self.nodes:
             if armed:
                 out.append(self.frame(node, "Set_Controller_Mode",
                                       {"Control_Mode": CONTROL_VELOCITY, "Input_Mode": self.cfg.odrive.input_mode}))  # fmt: skip
+                out.append(self.frame(node, "Set_Input_Vel", {"Input_Vel": 0.0, "Input_Torque_FF": 0.0}))
             out.append(self.frame(node, "Set_Axis_State",
                                   {"Axis_Requested_State": AXIS_CLOSED_LOOP if armed else AXIS_IDLE}))  # fmt: skip
         return out
