@@ -72,8 +72,12 @@ def rig():
 # with the rover's own RCn_DZ (Rover/radio.cpp init_rc_in: 30 on steering and throttle, 0 on lateral), then
 # Mode::get_pilot_input's steering reversal while the throttle is negative for PILOT_STEER_TYPE 0 and 2
 # (Rover/mode.cpp). RCMAP defaults: steering 1, throttle 3, lateral 4; RCn_MIN/TRIM/MAX 1100/1500/1900.
+# SET_POSITION_TARGET_LOCAL_NED in GUIDED as Rover/GCS_MAVLink_Rover.cpp handle_set_position_target_local_ned
+# takes velocity + yaw rate (``guided``): set_desired_turn_rate_and_speed(yaw_rate, speed_dir * |(vx, vy)|),
+# speed_dir the sign of vx; a setpoint whose acceleration is not ignored is dropped.
 # A MemLink carries the bytes both ways at once.
 
+import math  # noqa: E402
 from collections import deque  # noqa: E402
 
 from modlearn_hw_mavlink import protocol as p  # noqa: E402
@@ -100,7 +104,7 @@ class MemLink:
 
 
 class SimRover:
-    HOLD, MANUAL = 4, 0
+    HOLD, MANUAL, GUIDED = 4, 0, 15
 
     STEER, THROTTLE, LATERAL = 1, 3, 4  # RCMAP_ROLL, RCMAP_THROTTLE, RCMAP_YAW defaults
     RC_MIN, RC_TRIM, RC_MAX = 1100, 1500, 1900
@@ -122,6 +126,7 @@ class SimRover:
         self.parser = p.mavlink2().MAVLink(None)
         self.parser.robust_parsing = True
         self.received: list[tuple[float, object]] = []
+        self.guided: tuple[float, float] | None = None  # GUIDED target: speed [m/s] (ahead +), turn rate [rad/s] (right +)
         self._next_hb = clock()
 
     def factory(self) -> MemLink:
@@ -149,6 +154,17 @@ class SimRover:
                 self.command(m)
             elif m.get_type() == "RC_CHANNELS_OVERRIDE" and m.get_srcSystem() == 255 and self.mode == self.MANUAL:
                 self.override(m)
+            elif m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and self.mode == self.GUIDED:
+                self.position_target(m)
+
+    def position_target(self, m) -> None:
+        """The velocity + yaw rate case of handle_set_position_target_local_ned (body or local frame)."""
+        ignored = [bool(m.type_mask & bits) for bits in (0x007, 0x038, 0x1C0, 0x400, 0x800)]  # pos vel acc yaw rate
+        pos_ign, vel_ign, acc_ign, yaw_ign, rate_ign = ignored
+        if not acc_ign or not (pos_ign and not vel_ign and yaw_ign and not rate_ign):
+            return
+        speed_dir = -1.0 if m.vx < 0 else 1.0
+        self.guided = (speed_dir * math.hypot(m.vx, m.vy), m.yaw_rate)
 
     def override(self, m) -> None:
         """GCS_Common.cpp handle_rc_channels_override: chan1..8 65535 ignore, 0 release; chan9..18 0 and

@@ -105,13 +105,15 @@ def test_rc_override_message_fields(rig):
     assert m["chan2_raw"] == 0xFFFF
 
 
-def test_guided_velocity_message_fields(rig):
-    v, d = rig.pair(motion="guided_velocity", limits={"max_accel": 100.0, "max_angular_accel": 100.0})
-    assert v.mode == 15  # GUIDED
+@pytest.mark.parametrize("firmware, mode, vy", [("ardupilot_rover", 15, 0.0), ("px4", 6 << 16, 0.2)])
+def test_guided_velocity_message_fields(rig, firmware, mode, vy):
+    """vy 0 to ArduPilot Rover, whose GUIDED would drive ahead at |(vx, vy)|; PX4 gets the lateral."""
+    v, d = rig.pair(firmware=firmware, motion="guided_velocity", limits={"max_accel": 100.0, "max_angular_accel": 100.0})
+    assert v.mode == mode  # GUIDED / OFFBOARD
     run(d, VEL, 5)
     m = v.last_motion("SET_POSITION_TARGET_LOCAL_NED")
     assert m["coordinate_frame"] == 8 and m["type_mask"] == 0x05C7
-    assert (m["vx"], m["vy"], m["vz"], m["yaw_rate"]) == pytest.approx((0.3, 0.2, 0.0, -0.5))
+    assert (m["vx"], m["vy"], m["vz"], m["yaw_rate"]) == pytest.approx((0.3, vy, 0.0, -0.5))
     assert (m["target_system"], m["target_component"]) == (1, 1)
 
 
@@ -135,8 +137,8 @@ def test_lateral_motion_per_firmware_and_mode(rig, firmware, motion, strafes):
     vel = d.status().odometry.velocity
     if strafes:
         assert vel.vy == pytest.approx(0.5, abs=0.03) and abs(vel.vx) < 0.03
-    else:
-        assert abs(vel.vy) < 0.03  # ArduPilot Rover cannot strafe in GUIDED
+    else:  # ArduPilot Rover cannot strafe in GUIDED, and a lateral request must not drive it ahead either
+        assert abs(vel.vy) < 0.03 and abs(vel.vx) < 0.03
 
 
 @pytest.mark.parametrize("drive_type, omega", [(0, 1.5), (3, -1.5)])

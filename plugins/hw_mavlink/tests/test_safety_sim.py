@@ -92,6 +92,25 @@ def test_command_path_sends_only_finite_in_limit_setpoints(sim_rover, cmds, moti
         d.close()
 
 
+@settings(max_examples=50, **SETTINGS)
+@given(cmds=st.lists(st.tuples(any_float, any_float, any_float), min_size=1, max_size=10))
+def test_guided_on_ardupilot_rover_drives_the_asked_vx_and_never_turns_vy_into_speed(sim_rover, cmds):
+    """Rover's GUIDED makes velocity + yaw rate a speed of |(vx, vy)| signed by vx
+    (handle_set_position_target_local_ned): a lateral request sent to it drove the rover ahead or
+    back at its magnitude. The rover's speed must be the vx the drive commands, its turn rate the
+    (FRD) negative of omega."""
+    clock, rover, d = make(sim_rover, motion="guided_velocity", limits={"max_accel": 1e3, "max_angular_accel": 1e3})
+    try:
+        assert rover.mode == rover.GUIDED
+        for vx, vy, w in cmds:
+            v = BodyVelocity(vx, vy, w)
+            cycle(d, clock, v if v.is_finite() else BodyVelocity())
+            speed, rate = rover.guided
+            assert speed == pytest.approx(d._vel[0], abs=1e-5) and rate == pytest.approx(-d._vel[2], abs=1e-5)
+    finally:
+        d.close()
+
+
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_encoders_refuse_non_finite_values(bad):
     rc, mc = MavlinkDriveConfig().rc, MavlinkDriveConfig(firmware="px4", motion="manual_control").manual_control

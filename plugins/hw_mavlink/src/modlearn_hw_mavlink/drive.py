@@ -196,7 +196,7 @@ class MavlinkDrive(SafeDrive):
             a = p.manual_control_axes(vx, vy, w, cfg.manual_control)
             self._tx("manual_control", ts, a["x"], a["y"], a["z"], a["r"], 0)
         else:
-            f = p.position_target_fields(vx, vy, w)
+            f = p.position_target_fields(vx, vy, w, strafe=cfg.firmware != "ardupilot_rover")
             self._tx("set_position_target_local_ned", self._time_boot_ms(), ts, tc, f["coordinate_frame"],
                      f["type_mask"], f["x"], f["y"], f["z"], f["vx"], f["vy"], f["vz"], f["afx"], f["afy"],
                      f["afz"], f["yaw"], f["yaw_rate"])  # fmt: skip

@@ -119,11 +119,16 @@ def mavlink2() -> Any:
 # --- motion encoders (pure functions, golden-tested) ---------------------------------------------
 
 
-def position_target_fields(vx: float, vy: float, omega: float) -> dict[str, Any]:
-    """SET_POSITION_TARGET_LOCAL_NED fields for a body velocity (FLU in, FRD out)."""
+def position_target_fields(vx: float, vy: float, omega: float, *, strafe: bool = True) -> dict[str, Any]:
+    """SET_POSITION_TARGET_LOCAL_NED fields for a body velocity (FLU in, FRD out).
+
+    ``strafe=False`` (ArduPilot Rover) sends vy = 0: Rover's GUIDED takes velocity + yaw rate as
+    ``set_desired_turn_rate_and_speed(rate, speed_dir * |(vx, vy)|)`` with ``speed_dir`` the sign
+    of vx (Rover/GCS_MAVLink_Rover.cpp ``handle_set_position_target_local_ned``), so a lateral
+    request would drive the vehicle ahead (or back) at its magnitude instead."""
     _finite("SET_POSITION_TARGET_LOCAL_NED", vx, vy, omega)
     return {"coordinate_frame": MAV_FRAME_BODY_NED, "type_mask": TYPE_MASK_VELOCITY_YAW_RATE,
-            "x": 0.0, "y": 0.0, "z": 0.0, "vx": float(vx), "vy": -float(vy), "vz": 0.0,
+            "x": 0.0, "y": 0.0, "z": 0.0, "vx": float(vx), "vy": -float(vy) if strafe else 0.0, "vz": 0.0,
             "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": 0.0, "yaw_rate": -float(omega)}  # fmt: skip
 
 
