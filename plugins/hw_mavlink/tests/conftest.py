@@ -126,7 +126,7 @@ class SimRover:
         self.parser = p.mavlink2().MAVLink(None)
         self.parser.robust_parsing = True
         self.received: list[tuple[float, object]] = []
-        self.guided: tuple[float, float] | None = None  # GUIDED target: speed [m/s] (ahead +), turn rate [rad/s] (right +)
+        self.guided: tuple[float, float] | None = None  # GUIDED: speed [m/s] (ahead +), turn rate [rad/s] (right +)
         self._next_hb = clock()
 
     def factory(self) -> MemLink:
@@ -167,9 +167,9 @@ class SimRover:
         self.guided = (speed_dir * math.hypot(m.vx, m.vy), m.yaw_rate)
 
     def override(self, m) -> None:
-        """GCS_Common.cpp handle_rc_channels_override: chan1..8 65535 ignore, 0 release; chan9..18 0 and
-        65535 ignore, 65534 release."""
-        for c in range(1, 19):
+        """GCS_Common.cpp handle_rc_channels_override: chan1..8 65535 ignore, 0 release; chan9..16 0 and
+        65535 ignore, 65534 release; chan17 and chan18 are not read (NUM_RC_CHANNELS 16)."""
+        for c in range(1, 17):
             v = getattr(m, f"chan{c}_raw")
             ignore, release = (v == 65535, v == 0) if c <= 8 else (v in (0, 65535), v == 65534)
             if release:

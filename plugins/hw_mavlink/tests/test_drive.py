@@ -108,7 +108,8 @@ def test_rc_override_message_fields(rig):
 @pytest.mark.parametrize("firmware, mode, vy", [("ardupilot_rover", 15, 0.0), ("px4", 6 << 16, 0.2)])
 def test_guided_velocity_message_fields(rig, firmware, mode, vy):
     """vy 0 to ArduPilot Rover, whose GUIDED would drive ahead at |(vx, vy)|; PX4 gets the lateral."""
-    v, d = rig.pair(firmware=firmware, motion="guided_velocity", limits={"max_accel": 100.0, "max_angular_accel": 100.0})
+    fast = {"max_accel": 100.0, "max_angular_accel": 100.0}
+    v, d = rig.pair(firmware=firmware, motion="guided_velocity", limits=fast)
     assert v.mode == mode  # GUIDED / OFFBOARD
     run(d, VEL, 5)
     m = v.last_motion("SET_POSITION_TARGET_LOCAL_NED")

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
 from modlearn_hw_mavlink import protocol as p
 from modlearn_hw_mavlink.config import ManualControlConfig, MavlinkDriveConfig, RcOverrideConfig
 from modlearn_hw_mavlink.modes import drive_mode, hold_mode, mode_name, resolve_mode
@@ -178,3 +180,18 @@ def test_stream_reader_waits_for_the_rest_of_a_frame():
     bad[-1] ^= 0xFF
     assert _kinds(s.feed(bytes(bad) + hb))[-1] == "HEARTBEAT"
     assert math.isclose(s.feed(att)[0].yaw, 0.5, rel_tol=1e-6)
+
+
+@given(throttle=st.integers(1, 18), lateral=st.integers(1, 18), steering=st.integers(1, 18),
+       firmware=st.sampled_from(["ardupilot_rover", "px4"]))
+def test_rc_channels_above_16_are_refused_on_ardupilot(throttle, lateral, steering, firmware):
+    """ArduPilot takes chan1..chan16 of RC_CHANNELS_OVERRIDE (NUM_RC_CHANNELS 16): a drive on channel
+    17 or 18 would send overrides the vehicle never reads. MAVLink (and PX4) have 18."""
+    chans = (throttle, lateral, steering)
+    assume(len(set(chans)) == 3)
+    rc = {"throttle_channel": throttle, "lateral_channel": lateral, "steering_channel": steering}
+    if firmware == "ardupilot_rover" and max(chans) > 16:
+        with pytest.raises(ValidationError, match="ArduPilot overrides RC channels 1..16 only"):
+            MavlinkDriveConfig(firmware=firmware, rc=rc)
+    else:
+        assert MavlinkDriveConfig(firmware=firmware, rc=rc).rc.throttle_channel == throttle

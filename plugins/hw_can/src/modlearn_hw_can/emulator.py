@@ -11,9 +11,9 @@ command; ODrive: axis error and IDLE, latched until Clear_Errors and a new close
 E-stop is latched (generic: until CLEAR_ERRORS; ODrive: per axis, the node's axis IDLE with
 ESTOP_REQUESTED until Clear_Errors). An ODrive axis keeps its last Set_Input_Vel through IDLE
 (a watchdog trip, an e-stop, Set_Axis_State IDLE) and turns at it again in closed loop, as the
-firmware does (0.5 ``can_simple.cpp`` stores the input in any state). Fault injection: ``silent`` (nodes without heartbeats),
-``drop_estop`` (ODrive nodes that ignore Estop), ``mute_feedback``. Kicks (KICK or RELAY at the
-configured id) are counted with ``kicks``.
+firmware does (0.5 ``can_simple.cpp`` stores the input in any state). Fault injection: ``silent``
+(nodes without heartbeats), ``drop_estop`` (ODrive nodes that ignore Estop), ``mute_feedback``.
+Kicks (KICK or RELAY at the configured id) are counted with ``kicks``.
 
 python-can's ``virtual`` bus connects buses in one process only; across processes use SocketCAN
 (``vcan0``) or real hardware (see the plugin README).

@@ -31,6 +31,9 @@ PILOT_STEER_TYPES = (0, 2, 3)
 #: ``channel_steer->set_default_dead_zone(30)``, ``channel_throttle->set_default_dead_zone(30)``); the
 #: lateral channel keeps RC_Channel's default 0.
 ROVER_DEFAULT_DZ = 30
+#: RC channels ArduPilot has, and takes from RC_CHANNELS_OVERRIDE (libraries/RC_Channel/RC_Channel.h
+#: ``NUM_RC_CHANNELS 16``; GCS_Common.cpp ``handle_rc_channels_override`` reads chan1_raw..chan16_raw)
+ARDUPILOT_RC_CHANNELS = 16
 
 
 def check_pilot_steer_type(v: int, where: str) -> int:
@@ -214,6 +217,13 @@ class MavlinkDriveConfig(ComponentConfig):
             raise ValueError("motion: manual_control cannot strafe on ardupilot_rover: Rover reads MANUAL_CONTROL y as "
                              "steering and z as throttle and has no lateral axis (Rover/GCS_Mavlink.cpp "
                              "handle_manual_control_axes); use motion: rc_override with rc.lateral_channel")  # fmt: skip
+        rc_chans = {"throttle": self.rc.throttle_channel, "lateral": self.rc.lateral_channel,
+                    "steering": self.rc.steering_channel}  # fmt: skip
+        over = {k: c for k, c in rc_chans.items() if c > ARDUPILOT_RC_CHANNELS}
+        if self.firmware == "ardupilot_rover" and self.motion == "rc_override" and over:
+            raise ValueError(f"rc channel(s) {over}: ArduPilot overrides RC channels 1..{ARDUPILOT_RC_CHANNELS} only "
+                             "(GCS_Common.cpp handle_rc_channels_override reads chan1..chan16; RC_Channel.h "
+                             "NUM_RC_CHANNELS 16), so chan17/chan18 of RC_CHANNELS_OVERRIDE would be ignored")  # fmt: skip
         if self.kicker.method == "servo" and self.kicker.pwm_on == self.kicker.pwm_off:
             raise ValueError("kicker.pwm_on equals kicker.pwm_off")
         return self
