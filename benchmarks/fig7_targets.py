@@ -90,8 +90,11 @@ def main() -> None:
     ap.add_argument("--base", type=Path, help="a summary.json of modlearn experiment base")
     ap.add_argument("--group", type=int, default=10, help="seeds per group (and one group of all)")
     args = ap.parse_args()
-    summary = json.loads(args.summary.read_text())
-    base = json.loads(args.base.read_text()) if args.base else None
+    try:
+        summary = json.loads(args.summary.read_text())
+        base = json.loads(args.base.read_text()) if args.base else None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SystemExit(f"fig7_targets: {exc}") from None
     n, first = summary["seeds"], summary["first_seed"]
     groups = [list(range(i, min(i + args.group, n))) for i in range(0, n, args.group)]
     if len(groups) > 1:
