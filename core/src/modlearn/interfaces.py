@@ -381,6 +381,13 @@ class Planner(Component, ABC):
         """A transition of the current trial that the module was selected for, while learning
         (optional, default: nothing; for planners that use a trial's own evidence)."""
 
+    def behaviour_changed(self) -> None:
+        """The agent acts otherwise from the next trial on (optional, default: nothing): what
+        the planner gathered about the outcomes of its old way of acting, not about the world
+        (``dp_robust``'s observed returns), no longer holds. The learner calls it for every
+        module it has when the trials' opening starts (the module that makes ``opening.min_modules``
+        is added), then re-plans them."""
+
     def state_dict(self) -> dict[str, np.ndarray] | None:
         """What the planner keeps between trials (what :meth:`plan` computed, what :meth:`observe`
         gathered) as named bool, integer or float arrays, copies, so that a loaded agent acts

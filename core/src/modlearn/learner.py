@@ -70,6 +70,12 @@ class Module:
         self.seconds["plan"] += time.perf_counter() - t1
         return True
 
+    def replan(self) -> None:
+        """Re-plan on the model as it is (eq. 3), the pending transitions not in it yet."""
+        t0 = time.perf_counter()
+        self.planner.plan(self.predictor.planning_model())
+        self.seconds["plan"] += time.perf_counter() - t0
+
 
 class StepResult(NamedTuple):
     """What :meth:`ModularAgent.observe` gives for one step (a named tuple: built every step)."""
@@ -196,6 +202,14 @@ class ModularAgent:
     def add_module(self) -> int:
         self.modules.append(self._build_module(len(self.modules)))
         self.gate.add_module()
+        op = self.cfg.opening
+        if op.action is not None and self.n_modules == op.min_modules:
+            # from the next trial on every trial begins with the opening: what a module's planner
+            # observed of the old way of acting (the returns that followed its pairs when the
+            # module acted from the start) no longer says what follows them (cf. young again)
+            for m in self.modules[:-1]:
+                m.planner.behaviour_changed()
+                m.replan()
         return len(self.modules) - 1
 
     @property

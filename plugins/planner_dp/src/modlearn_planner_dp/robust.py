@@ -23,6 +23,8 @@ exactly ``dp``):
   return, the model's outcomes keeping the rest:
   Q(s,a) = (1 - w) sum_s' P [R + gamma V(s')] + w mean(G). A path that only the model believes
   in (aliased states joined by single observations) loses its value to what actually followed it.
+  The returns are the agent's way of acting's: when it changes (:meth:`behaviour_changed`, the
+  learner's opening starting) they go, and the new way's returns take over from the next trial.
 
 The learner tells a planner what happens in a trial through :meth:`begin_trial` and
 :meth:`observe` (optional :class:`modlearn.Planner` methods; ``dp`` ignores them).
@@ -87,12 +89,7 @@ class RobustDPPlanner(DPPlanner):
 
     def __init__(self, config=None, *, n_states: int, n_actions: int, seed: int = 0) -> None:
         super().__init__(config, n_states=n_states, n_actions=n_actions, seed=seed)
-        self._trial: list[Transition] = []
-        self._folded = True
-        # the returns folded so far, by pair key s*A+a (sorted): trials with a return, their sum
-        self._ret_key = np.zeros(0, np.int64)
-        self._ret_n = np.zeros(0, np.int64)
-        self._ret_sum = np.zeros(0, np.float64)
+        self.behaviour_changed()  # no returns yet, no trial
         self._memory: dict[tuple[int, int], tuple[int, float, bool]] = {}
         self._cache: dict[int, np.ndarray] | None = None
 
@@ -112,6 +109,17 @@ class RobustDPPlanner(DPPlanner):
             s, a, s2, r, t = transition
             self._memory[s, a] = (s2, r, t)
             self._cache = None
+
+    def behaviour_changed(self) -> None:
+        """The returns observed so far, this trial's included, go: they are what followed each
+        pair under the old way of acting (a return is the behaviour's, not the world's). The
+        model's values stay until the next :meth:`plan`."""
+        self._trial: list[Transition] = []
+        self._folded = True
+        # the returns folded so far, by pair key s*A+a (sorted): trials with a return, their sum
+        self._ret_key = np.zeros(0, np.int64)
+        self._ret_n = np.zeros(0, np.int64)
+        self._ret_sum = np.zeros(0, np.float64)
 
     def _fold_returns(self) -> None:
         """The trial's returns (first visit of each pair, to the trial's end) into the means."""
