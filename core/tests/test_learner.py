@@ -86,6 +86,61 @@ def test_opening_holds_its_action_until_the_state_changes(toy_registry):
     assert agent.act(2) == 1
 
 
+def _count_behaviour_changes(agent, monkeypatch):
+    """Per module built from now on, how often its planner heard that the behaviour changed."""
+    calls: list[int] = []
+    build = agent._build_module
+
+    def counting(i):
+        m = build(i)
+        calls.append(0)
+        monkeypatch.setattr(m.planner, "behaviour_changed", lambda: calls.__setitem__(i, calls[i] + 1))
+        return m
+
+    monkeypatch.setattr(agent, "_build_module", counting)
+    return calls
+
+
+def test_the_planners_hear_that_the_behaviour_changed_when_the_opening_starts(toy_registry, monkeypatch):
+    cfg = _toy_cfg(toy_registry, opening={"action": 0, "min_modules": 2}, max_modules=4)
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    first = agent.modules[0]
+    told = []
+    monkeypatch.setattr(first.planner, "behaviour_changed", lambda: told.append(len(agent.modules)))
+    replanned = []
+    monkeypatch.setattr(first, "replan", lambda: replanned.append(len(agent.modules)))
+    calls = _count_behaviour_changes(agent, monkeypatch)
+    agent.add_module()  # the second module: trials begin with the opening from now on
+    assert told == [2] and replanned == [2] and calls == [0]  # the old module, not the new one
+    agent.add_module()  # a third: the opening was already there
+    agent.add_module()
+    assert told == [2] and calls == [0, 0, 0]
+
+
+def test_without_an_opening_the_behaviour_does_not_change(toy_registry, monkeypatch):
+    cfg = _toy_cfg(toy_registry, max_modules=3)
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    told = []
+    monkeypatch.setattr(agent.modules[0].planner, "behaviour_changed", lambda: told.append(1))
+    agent.add_module()
+    agent.add_module()
+    assert told == []
+
+
+def test_a_module_re_plans_on_its_model_as_it_is(toy_registry):
+    cfg = _toy_cfg(toy_registry)
+    agent = ModularAgent(cfg.agent, toy_registry, n_states=6, n_actions=2, seed=0)
+    m = agent.modules[0]
+    m.pending.append(Transition(2, 1, 5, 1.0, True))
+    m.flush()
+    q = m.planner.q_values(2)
+    m.planner.q[:] = 0.0
+    m.pending.append(Transition(2, 0, 5, -1.0, True))  # pending: not in the model yet
+    m.replan()
+    np.testing.assert_array_equal(m.planner.q_values(2), q)
+    assert m.seconds["plan"] > 0 and m.pending
+
+
 def test_opening_action_outside_the_action_space_is_a_clear_error(toy_registry):
     cfg = _toy_cfg(toy_registry, opening={"action": 5})
     with pytest.raises(ValueError, match=r"agent.opening.action: 5 .*range\(2\)"):

@@ -147,6 +147,38 @@ def test_returns_are_kept_in_the_state():
     assert q.q_values(0)[0] == pytest.approx((0.9 * 2 + 0.5) / 3)  # weight 1 / (1 + 2) on the return 0.5
 
 
+def test_behaviour_changed_forgets_the_returns_of_the_old_way_of_acting():
+    m = model_of(4, 3, [(0, 0, [(1, 1.0, 0.0, False)]), (1, 0, [(2, 1.0, 1.0, True)])], visits=[1, 1])
+    p = robust(gamma=0.9, return_weight=1.0)
+    for _ in range(3):  # three trials of the old way: (0, 0) and the trial ended badly
+        p.begin_trial()
+        p.observe(Transition(0, 0, 3, -1.0, True))
+        p.plan(m)
+    assert p.q_values(0)[0] == pytest.approx(0.25 * 0.9 - 0.75)
+    p.begin_trial()
+    p.observe(Transition(0, 0, 3, -1.0, True))  # the trial in which the way of acting changes
+    p.behaviour_changed()
+    assert p.state_dict()["ret_key"].size == 0
+    p.plan(m)
+    fresh = robust(gamma=0.9, return_weight=1.0)
+    fresh.plan(m)
+    np.testing.assert_array_equal(p.q_values(0), fresh.q_values(0))  # the model's value alone
+    p.begin_trial()  # that trial's transitions went too: nothing folded here
+    p.observe(Transition(0, 0, 3, 0.5, True))  # the new way's first return
+    p.plan(m)
+    assert p.q_values(0)[0] == pytest.approx(0.5 * 0.9 + 0.5 * 0.5)
+    assert (p._ret_n.tolist(), p._ret_sum.tolist()) == ([1], [0.5])
+
+
+def test_dp_keeps_its_values_when_the_behaviour_changes():
+    m = model_of(4, 3, [(0, 0, [(1, 1.0, 0.0, False)]), (1, 0, [(2, 1.0, 1.0, True)])], visits=[1, 1])
+    p = DPPlanner(DPPlanner.Config(epsilon=0.0, gamma=0.9), n_states=4, n_actions=3, seed=0)
+    p.plan(m)
+    q = p.q_values(0)
+    p.behaviour_changed()  # the interface's default: nothing to forget
+    np.testing.assert_array_equal(p.q_values(0), q)
+
+
 def test_a_bad_returns_array_is_refused_naming_it():
     p = robust(gamma=0.9, return_weight=1.0)
     p.begin_trial()
