@@ -23,6 +23,7 @@ agent:
     epsilon: 0.0       # explore by the model alone: a pair never tried is worth unknown_value
     return_weight: 1.0 # observed returns weigh m / (m + 1) against eq. 3's model value (m: the pair's trials)
     unknown_value: 0.3 # above a known quick failure by the step costs of ~30 steps: a module goes that far to try a pair
+    stuck_after: 4     # a pair that kept the state 4 times in a row in a trial keeps it for the trial: a settled blocker does not move again
   gate:
     kind: fit
     window: 10

@@ -199,7 +199,8 @@ def test_a_bad_returns_array_is_refused_naming_it():
 
 
 # (posterior and bonus need the model's counts, row_visits, which the kit's model does not have)
-@pytest.mark.parametrize("cfg", [{}, {"return_weight": 1.0}, {"return_weight": 1.0, "trial_memory": True}])
+@pytest.mark.parametrize("cfg", [{}, {"return_weight": 1.0}, {"return_weight": 1.0, "trial_memory": True},
+                                 {"return_weight": 1.0, "stuck_after": 2}])
 def test_contract(cfg):
     check_planner(lambda: RobustDPPlanner(RobustDPPlanner.Config(**cfg), n_states=6, n_actions=2, seed=0))
 
@@ -223,6 +224,52 @@ def test_trial_memory_breaks_a_loop_the_model_believes_leads_to_a_pass():
             assert p.act(0) == 0  # the model alone tries the loop again
         p.begin_trial()  # a new trial forgets it: the model's belief is back
         assert p.q_values(0)[0] == pytest.approx(-0.01 + 0.9)
+
+
+def test_stuck_after_a_pair_that_kept_the_state_is_worth_its_step_costs_for_the_trial():
+    # the model: (0, 0) -> 1 (seen once; the hold a way to the pass), (1, 0) ends with reward 1;
+    # (0, 1) costs 0.01 and ends
+    m = model_of(4, 3, [(0, 0, [(1, 1.0, -0.01, False)]), (0, 1, [(3, 1.0, -0.01, True)]),
+                        (1, 0, [(2, 1.0, 1.0, True)])], visits=[1, 5, 1])  # fmt: skip
+    p = robust(gamma=0.9, stuck_after=3)
+    p.plan(m)
+    p.begin_trial()
+    for _ in range(2):  # two stays in a row: a slow step, the model's belief holds
+        p.observe(Transition(0, 0, 0, -0.01, False))
+        assert p.act(0) == 0 and p.q_values(0)[0] == pytest.approx(-0.01 + 0.9)
+    p.observe(Transition(0, 2, 0, -0.01, False))  # another pair's stay breaks the run
+    p.observe(Transition(0, 0, 0, -0.01, False))
+    p.observe(Transition(0, 0, 0, -0.01, False))
+    assert p.act(0) == 0
+    p.observe(Transition(0, 0, 0, -0.01, False))  # the third in a row: it keeps the state for this trial
+    assert p.q_values(0)[0] == pytest.approx(-0.01 + 0.9 * 0.0, abs=1e-6)
+    assert p.act(0) == 2  # an untried action (worth 0) beats the hold and the known failure
+    p.observe(Transition(0, 2, 1, -0.01, False))  # a change of state does not undo what the trial showed
+    assert p.q_values(0)[0] == pytest.approx(-0.01 + 0.9 * 0.0, abs=1e-6)
+    p.begin_trial()  # a new trial forgets it
+    assert p.act(0) == 0 and p.q_values(0)[0] == pytest.approx(-0.01 + 0.9)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 4), st.lists(st.tuples(st.integers(0, 2), st.integers(0, 1), st.integers(0, 2), st.booleans()),
+                                   max_size=30))  # fmt: skip
+def test_stuck_after_remembers_exactly_the_pairs_that_kept_the_state_k_times_in_a_row(k, steps):
+    p = RobustDPPlanner(RobustDPPlanner.Config(epsilon=0.0, stuck_after=k), n_states=3, n_actions=2, seed=0)
+    p.begin_trial()
+    want, run, last = set(), 0, None
+    for s, a, s2, t in steps:
+        p.observe(Transition(s, a, s2, -0.01, t))
+        if s2 == s and not t:
+            run = run + 1 if last == (s, a) else 1
+            last = (s, a)
+            if run >= k:
+                want.add((s, a))
+        else:
+            run, last = 0, None
+    assert set(p._memory) == want
+    assert all(p._memory[pair] == (pair[0], -0.01, False) for pair in want)
+    p.begin_trial()
+    assert p._memory == {}
 
 
 def test_learner_feeds_the_trial_and_a_resumed_run_acts_like_an_uninterrupted_one(modlearn_plugins, tmp_path):

@@ -1,4 +1,4 @@
-"""Planner ``dp_robust``: eq. 3 like ``dp``, with four optional mechanisms against what makes a
+"""Planner ``dp_robust``: eq. 3 like ``dp``, with five optional mechanisms against what makes a
 count model's greedy policy unreliable in an aliased state space (all off by default, which is
 exactly ``dp``):
 
@@ -17,6 +17,13 @@ exactly ``dp``):
   the values of the trial's states are re-solved on that (a small value iteration over the states
   of the trial, the model's V elsewhere). A loop the trial has gone round is then worth its step
   costs, not the pass the model believes is near.
+* ``stuck_after: k``, the same for a standstill only: a pair that left the state unchanged k times
+  in a row in this trial is taken to leave it unchanged for the rest of the trial (its memory is
+  that self-loop; trial_memory's values). The count model believes that a held action gets out
+  as often as it did where it was learned (a stop at the trial's start, where the opponent is
+  still moving), while within a trial the hidden state repeats (the opponent has settled): k stays
+  in a row make it worth its step costs, and another action is tried. Pairs that change the state
+  keep the model's values (a move of a few steps within one cell is k - 1 stays at most).
 * ``return_weight: k``, model values corrected with observed returns: each pair's returns G
   (the discounted rewards that followed its first visit in a trial, to the trial's end) enter eq.
   3 as one more, terminal, outcome of weight m / (m + k) (m the pair's trials) and reward the mean
@@ -86,12 +93,17 @@ class RobustDPPlanner(DPPlanner):
             0.0, ge=0, description="k > 0: observed returns weigh m / (m + k) in Q (m the pair's trials); 0: off"
         )
         memory_sweeps: int = Field(200, ge=1, description="trial_memory: cap on the small value iteration's sweeps")
+        stuck_after: int | None = Field(
+            None, ge=1, description="a pair that left the state unchanged this many times in a row in this trial is "
+            "taken to leave it unchanged for the rest of the trial (None: off; trial_memory includes it)"
+        )
 
     def __init__(self, config=None, *, n_states: int, n_actions: int, seed: int = 0) -> None:
         super().__init__(config, n_states=n_states, n_actions=n_actions, seed=seed)
         self.behaviour_changed()  # no returns yet, no trial
         self._memory: dict[tuple[int, int], tuple[int, float, bool]] = {}
         self._cache: dict[int, np.ndarray] | None = None
+        self._stay: tuple[int, int, int] = (-1, -1, 0)  # the pair that left the state unchanged last, how often in a row
 
     # --- what happens in a trial ----------------------------------------------------------------
 
@@ -100,6 +112,7 @@ class RobustDPPlanner(DPPlanner):
         self._trial = []
         self._memory = {}
         self._cache = None
+        self._stay = (-1, -1, 0)
 
     def observe(self, transition: Transition) -> None:
         # kept as it is: a Transition's fields are already int, int, int, float and bool
@@ -109,6 +122,17 @@ class RobustDPPlanner(DPPlanner):
             s, a, s2, r, t = transition
             self._memory[s, a] = (s2, r, t)
             self._cache = None
+        elif self.config.stuck_after is not None:
+            s, a, s2, r, t = transition
+            if s2 == s and not t:
+                ps, pa, k = self._stay
+                k = k + 1 if (ps, pa) == (s, a) else 1
+                self._stay = (s, a, k)
+                if k >= self.config.stuck_after and (s, a) not in self._memory:
+                    self._memory[s, a] = (s2, r, t)
+                    self._cache = None
+            else:
+                self._stay = (-1, -1, 0)
 
     def behaviour_changed(self) -> None:
         """The returns observed so far, this trial's included, go: they are what followed each
