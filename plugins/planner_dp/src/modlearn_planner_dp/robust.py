@@ -265,6 +265,6 @@ class RobustDPPlanner(DPPlanner):
 
         def restore() -> None:
             self._ret_key, self._ret_n, self._ret_sum = key.copy(), n.copy(), total.copy()
-            self._trial, self._folded, self._memory, self._cache = [], True, {}, None
+            self._trial, self._folded, self._memory, self._cache, self._stay = [], True, {}, None, (-1, -1, 0)
 
         return restore
