@@ -61,7 +61,8 @@ def main() -> None:
         return min(d[c, k, s] for s in g)
 
     def learned(d: dict, g: list[int]) -> int:
-        return sum(v for (s, _o), v in d.items() if s in set(g))
+        members = set(g)
+        return sum(v for (s, _o), v in d.items() if s in members)
 
     print("| seeds | `multi_sched` stage 3 (lowest seed) | `oracle_sched` stage 3 (lowest seed) | margin (`multi_sched` "
           "- 0.95 x oracle) | `multi_sched` stage 2 | stage 1 | `mono_sched` stage 2 / 3 | base learner runs that learn |")
@@ -78,7 +79,7 @@ def main() -> None:
         r["before"]["base"], r["after"]["base"], r["base_runs"] = learned(ob, g), learned(nb, g), 2 * len(g)
         rows.append(r)
         a, b = r["before"], r["after"]
-        label = f"{g[0]}-{g[-1]}" if g is not seeds or len(groups) == 1 else f"**{g[0]}-{g[-1]}**"
+        label = f"**{g[0]}-{g[-1]}**" if len(g) > 10 else f"{g[0]}-{g[-1]}"  # the last row: all the seeds
         print(f"| {label} | {a['multi_3']:.3f} -> {b['multi_3']:.3f} ({a['multi_3_low']:.2f} -> {b['multi_3_low']:.2f}) | "
               f"{a['oracle_3']:.3f} -> {b['oracle_3']:.3f} ({a['oracle_3_low']:.2f} -> {b['oracle_3_low']:.2f}) | "
               f"{a['margin']:+.3f} -> {b['margin']:+.3f} | {a['multi_2']:.3f} -> {b['multi_2']:.3f} | "
